@@ -1,0 +1,57 @@
+//! Errors a user can cause: bad parameters or input arrays, and numerical trouble during a run.
+
+use std::fmt;
+
+/// Everything that can go wrong and is not a programming error.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Error {
+    /// A parameter is out of its allowed range; `name` is the parameter key.
+    InvalidParameter {
+        name: &'static str,
+        value: String,
+        reason: String,
+    },
+    /// The particle arrays given to the simulation are unusable.
+    InvalidInput(String),
+    /// The run cannot continue: NaN, an escaped particle, a Courant number too large, or a
+    /// pressure solve that failed. The message names the particle and value.
+    Solver {
+        time: f64,
+        step: u64,
+        message: String,
+    },
+}
+
+impl Error {
+    pub(crate) fn param(name: &'static str, value: impl fmt::Display, reason: &str) -> Self {
+        Error::InvalidParameter {
+            name,
+            value: value.to_string(),
+            reason: reason.to_string(),
+        }
+    }
+}
+
+impl fmt::Display for Error {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Error::InvalidParameter {
+                name,
+                value,
+                reason,
+            } => {
+                write!(f, "parameter {name} = {value}: {reason}")
+            }
+            Error::InvalidInput(msg) => write!(f, "{msg}"),
+            Error::Solver {
+                time,
+                step,
+                message,
+            } => {
+                write!(f, "at t = {time:.6} s (step {step}): {message}")
+            }
+        }
+    }
+}
+
+impl std::error::Error for Error {}

@@ -1,0 +1,125 @@
+//! Uniform cell grid (cell list) over a fixed domain, rebuilt by counting sort.
+
+use crate::lattice::for_each_offset;
+use crate::Vector;
+use rayon::prelude::*;
+
+/// Particles binned into cubic cells of side `cell_size` covering `[origin, origin + dims·h)`.
+#[derive(Debug, Clone)]
+pub struct CellGrid<const D: usize> {
+    origin: Vector<D>,
+    cell_size: f64,
+    dims: [usize; D],
+    /// `cell_start[c]..cell_start[c+1]` indexes `sorted` for the particles of cell `c`.
+    cell_start: Vec<usize>,
+    sorted: Vec<u32>,
+    cell_of: Vec<u32>,
+    counts: Vec<u32>,
+}
+
+impl<const D: usize> CellGrid<D> {
+    /// A grid covering the box `[min, max]` with cells of side `cell_size`.
+    pub fn new(min: Vector<D>, max: Vector<D>, cell_size: f64) -> Self {
+        assert!(cell_size > 0.0, "cell size must be positive");
+        let mut dims = [1usize; D];
+        for d in 0..D {
+            dims[d] = (((max[d] - min[d]) / cell_size).floor() as usize + 1).max(1);
+        }
+        let n_cells: usize = dims.iter().product();
+        CellGrid {
+            origin: min,
+            cell_size,
+            dims,
+            cell_start: vec![0; n_cells + 1],
+            sorted: Vec::new(),
+            cell_of: Vec::new(),
+            counts: vec![0; n_cells],
+        }
+    }
+
+    pub fn cell_size(&self) -> f64 {
+        self.cell_size
+    }
+
+    pub fn dims(&self) -> [usize; D] {
+        self.dims
+    }
+
+    /// Integer cell coordinates of a point, or `None` outside the grid.
+    #[inline]
+    pub fn coords(&self, x: &Vector<D>) -> Option<[usize; D]> {
+        let mut c = [0usize; D];
+        for d in 0..D {
+            let f = (x[d] - self.origin[d]) / self.cell_size;
+            if !(f >= 0.0) || f >= self.dims[d] as f64 {
+                return None;
+            }
+            c[d] = f as usize;
+        }
+        Some(c)
+    }
+
+    #[inline]
+    fn linear(&self, c: [usize; D]) -> usize {
+        let mut idx = 0;
+        for d in 0..D {
+            idx = idx * self.dims[d] + c[d];
+        }
+        idx
+    }
+
+    /// Bins all particles. Returns the index of the first particle outside the grid, if any.
+    pub fn build(&mut self, positions: &[Vector<D>]) -> Result<(), usize> {
+        let n = positions.len();
+        self.cell_of.resize(n, 0);
+        let sentinel = u32::MAX;
+        let mut cell_of = std::mem::take(&mut self.cell_of);
+        cell_of
+            .par_iter_mut()
+            .zip(positions.par_iter())
+            .for_each(|(c, x)| {
+                *c = match self.coords(x) {
+                    Some(cc) => self.linear(cc) as u32,
+                    None => sentinel,
+                };
+            });
+        self.cell_of = cell_of;
+        if let Some(bad) = self.cell_of.iter().position(|&c| c == sentinel) {
+            return Err(bad);
+        }
+        self.counts.iter_mut().for_each(|c| *c = 0);
+        for &c in &self.cell_of {
+            self.counts[c as usize] += 1;
+        }
+        crate::parallel::prefix_sum(&self.counts, &mut self.cell_start);
+        self.sorted.resize(n, 0);
+        self.counts.iter_mut().for_each(|c| *c = 0);
+        for (i, &c) in self.cell_of.iter().enumerate() {
+            let slot = self.cell_start[c as usize] + self.counts[c as usize] as usize;
+            self.sorted[slot] = i as u32;
+            self.counts[c as usize] += 1;
+        }
+        Ok(())
+    }
+
+    /// Calls `f(j)` for every particle `j` in the cells within `reach` cells of the cell of `x`
+    /// (in cell order, then particle order: deterministic). `x` must be inside the grid.
+    #[inline]
+    pub fn for_each_near(&self, x: &Vector<D>, reach: usize, mut f: impl FnMut(usize)) {
+        let Some(c) = self.coords(x) else { return };
+        for_each_offset::<D>(reach as i64, |k| {
+            let mut cc = [0usize; D];
+            for d in 0..D {
+                let v = c[d] as i64 + k[d];
+                if v < 0 || v >= self.dims[d] as i64 {
+                    return;
+                }
+                cc[d] = v as usize;
+            }
+            let cell = self.linear(cc);
+            for &j in &self.sorted[self.cell_start[cell]..self.cell_start[cell + 1]] {
+                f(j as usize);
+            }
+        });
+    }
+}

@@ -1,0 +1,32 @@
+//! rsmps: the Moving Particle Semi-implicit (MPS) method for liquid sloshing.
+//!
+//! The crate is the solver only (no Python): a particle store, a uniform cell grid and
+//! neighbour lists, the MPS operators of Zhang & Wan's improved MPS (seed paper eqs. 2–6),
+//! the pressure Poisson equation assembled into CSR and solved by preconditioned conjugate
+//! gradients, and the semi-implicit time step. 2D and 3D share one code path through
+//! `const D: usize`. See `ARCHITECTURE.md` at the repository root for the map.
+
+pub mod collision;
+pub mod config;
+pub mod error;
+pub mod free_surface;
+pub mod grid;
+pub mod kernel;
+pub mod lattice;
+pub mod linalg;
+pub mod neighbors;
+pub mod operators;
+pub mod parallel;
+pub mod particles;
+pub mod pressure;
+pub mod probes;
+pub mod simulation;
+pub mod step;
+
+pub use config::{Params, PreconditionerKind};
+pub use error::Error;
+pub use particles::Kind;
+pub use simulation::Simulation;
+
+/// A point or vector in `D` dimensions, in metres (or m/s, m/s²).
+pub type Vector<const D: usize> = nalgebra::SVector<f64, D>;

@@ -1,0 +1,9 @@
+//! Sparse linear algebra for the pressure Poisson equation.
+
+pub mod csr;
+pub mod dense;
+pub mod multigrid;
+pub mod pcg;
+
+pub use csr::CsrMatrix;
+pub use pcg::{Pcg, PcgError, PcgInfo, PcgParams, Preconditioner};

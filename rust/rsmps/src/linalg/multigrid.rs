@@ -1,0 +1,488 @@
+//! Aggregation multigrid on the particle lattice, used as the PCG preconditioner.
+//!
+//! Every unknown sits at a particle; its integer lattice cell `floor((x − origin)/l0)` is its
+//! level-0 coordinate. Level `k+1` aggregates the nodes of level `k` whose coordinates agree after
+//! halving (`c >> 1`): `2^D` particles per aggregate on an undisturbed lattice. Interpolation is
+//! piecewise constant, so the Galerkin coarse matrix `Pᵀ A P` is the sum of the fine entries
+//! between two aggregates and stays symmetric positive definite. One application is a V-cycle
+//! with damped-Jacobi smoothing (symmetric, as CG needs) and a dense Cholesky solve on the
+//! coarsest level. Every loop is a gather, so the result does not depend on the thread count.
+
+use super::csr::CsrMatrix;
+use super::dense::Cholesky;
+use super::pcg::Preconditioner;
+use rayon::prelude::*;
+
+/// Sizes below which a level is solved directly.
+const COARSEST: usize = 256;
+const MAX_LEVELS: usize = 24;
+
+/// Smoothing parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MultigridParams {
+    /// Damped-Jacobi sweeps before and after the coarse correction.
+    pub sweeps: usize,
+    /// Jacobi damping `ω`.
+    pub omega: f64,
+}
+
+impl Default for MultigridParams {
+    fn default() -> Self {
+        MultigridParams {
+            sweeps: 2,
+            omega: 0.7,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Default)]
+struct Level<const D: usize> {
+    /// This level's matrix (level 0 uses the caller's).
+    a: CsrMatrix,
+    inv_diag: Vec<f64>,
+    coords: Vec<[u32; D]>,
+    /// node → aggregate on the next level.
+    agg: Vec<u32>,
+    /// Next level's aggregates: `members[start[I]..start[I+1]]` are the nodes of `I`.
+    start: Vec<usize>,
+    members: Vec<u32>,
+    b: Vec<f64>,
+    x: Vec<f64>,
+    r: Vec<f64>,
+}
+
+/// The hierarchy and its workspaces, rebuilt by [`Multigrid::setup`] each step.
+#[derive(Debug, Clone, Default)]
+pub struct Multigrid<const D: usize> {
+    params: MultigridParams,
+    levels: Vec<Level<D>>,
+    n_levels: usize,
+    cell_map: Vec<u32>,
+    dense: Vec<f64>,
+    coarse: Cholesky,
+    coarse_ok: bool,
+}
+
+impl<const D: usize> Multigrid<D> {
+    pub fn new(params: MultigridParams) -> Self {
+        Multigrid {
+            params,
+            ..Default::default()
+        }
+    }
+
+    /// Number of levels of the last setup, and the size of each.
+    pub fn level_sizes(&self) -> Vec<usize> {
+        (0..self.n_levels).map(|k| self.levels[k].x.len()).collect()
+    }
+
+    /// Builds the hierarchy for `a` whose unknown `i` has lattice coordinates `coords[i]`.
+    /// `reach` bounds the coupling distance of `a` in lattice units (the Laplacian radius / l0).
+    pub fn setup(&mut self, a: &CsrMatrix, coords: &[[u32; D]], reach: f64) {
+        assert_eq!(coords.len(), a.n(), "multigrid: one coordinate per unknown");
+        if self.levels.is_empty() {
+            self.levels.push(Level::default());
+        }
+        {
+            let l0 = &mut self.levels[0];
+            l0.coords.clear();
+            l0.coords.extend_from_slice(coords);
+            a.diagonal(&mut l0.inv_diag);
+            invert(&mut l0.inv_diag);
+            for v in [&mut l0.b, &mut l0.x, &mut l0.r] {
+                v.resize(a.n(), 0.0);
+            }
+        }
+        let mut k = 0;
+        let mut scale = 1.0;
+        while k + 1 < MAX_LEVELS {
+            let n = self.levels[k].coords.len();
+            if n <= COARSEST {
+                break;
+            }
+            scale *= 2.0;
+            let r = (reach / scale).floor() as i64 + 1;
+            if self.levels.len() < k + 2 {
+                self.levels.push(Level::default());
+            }
+            let (fine, coarse) = self.levels.split_at_mut(k + 1);
+            let fine = &mut fine[k];
+            let coarse = &mut coarse[0];
+            aggregate(fine, coarse, &mut self.cell_map);
+            let fa = if k == 0 { a } else { &fine.a };
+            galerkin(fa, fine, coarse, r);
+            let nc = coarse.coords.len();
+            coarse.a.diagonal(&mut coarse.inv_diag);
+            invert(&mut coarse.inv_diag);
+            for v in [&mut coarse.b, &mut coarse.x, &mut coarse.r] {
+                v.resize(nc, 0.0);
+            }
+            k += 1;
+            if nc * 10 > n * 9 {
+                break; // no longer coarsening
+            }
+        }
+        self.n_levels = k + 1;
+        // Dense factor of the coarsest level.
+        let last = &self.levels[k];
+        let m = if k == 0 { a } else { &last.a };
+        let n = m.n();
+        self.coarse_ok = false;
+        if n <= 4 * COARSEST {
+            self.dense.clear();
+            self.dense.resize(n * n, 0.0);
+            for i in 0..n {
+                let (c, v) = m.row(i);
+                for (&j, &x) in c.iter().zip(v) {
+                    self.dense[i * n + j as usize] += x;
+                }
+            }
+            self.coarse_ok = self.coarse.factor(&self.dense, n).is_some();
+        }
+    }
+}
+
+/// `sweeps` damped-Jacobi sweeps on `A x = b` (`r` is scratch); `from_zero` starts at `x = 0`.
+#[allow(clippy::too_many_arguments)]
+fn smooth(
+    a: &CsrMatrix,
+    inv_diag: &[f64],
+    b: &[f64],
+    x: &mut [f64],
+    r: &mut [f64],
+    sweeps: usize,
+    omega: f64,
+    from_zero: bool,
+) {
+    for s in 0..sweeps {
+        if s == 0 && from_zero {
+            x.par_iter_mut()
+                .zip(b)
+                .zip(inv_diag)
+                .for_each(|((x, b), d)| *x = omega * d * b);
+            continue;
+        }
+        a.mul(x, r);
+        x.par_iter_mut()
+            .zip(b)
+            .zip(&*r)
+            .zip(inv_diag)
+            .for_each(|(((x, b), ax), d)| *x += omega * d * (b - ax));
+    }
+}
+
+fn invert(d: &mut [f64]) {
+    d.par_iter_mut()
+        .for_each(|v| *v = if *v > 0.0 { 1.0 / *v } else { 0.0 });
+}
+
+/// Groups the nodes of `fine` by halved coordinates into the nodes of `coarse` (numbered in
+/// cell order), filling `fine.agg`, `fine.start`, `fine.members` and `coarse.coords`.
+fn aggregate<const D: usize>(fine: &mut Level<D>, coarse: &mut Level<D>, cell_map: &mut Vec<u32>) {
+    let mut dims = [1usize; D];
+    for c in &fine.coords {
+        for d in 0..D {
+            dims[d] = dims[d].max((c[d] >> 1) as usize + 1);
+        }
+    }
+    let cells: usize = dims.iter().product();
+    let linear = |c: &[u32; D]| {
+        let mut idx = 0usize;
+        for d in 0..D {
+            idx = idx * dims[d] + (c[d] >> 1) as usize;
+        }
+        idx
+    };
+    cell_map.clear();
+    cell_map.resize(cells, u32::MAX);
+    for c in &fine.coords {
+        cell_map[linear(c)] = 0;
+    }
+    coarse.coords.clear();
+    let mut next = 0u32;
+    for (idx, slot) in cell_map.iter_mut().enumerate() {
+        if *slot == 0 {
+            *slot = next;
+            next += 1;
+            let mut c = [0u32; D];
+            let mut rest = idx;
+            for d in (0..D).rev() {
+                c[d] = (rest % dims[d]) as u32;
+                rest /= dims[d];
+            }
+            coarse.coords.push(c);
+        }
+    }
+    let nc = next as usize;
+    fine.agg.resize(fine.coords.len(), 0);
+    let map = &*cell_map;
+    fine.agg
+        .par_iter_mut()
+        .zip(&fine.coords)
+        .for_each(|(g, c)| *g = map[linear(c)]);
+    // Counting sort of nodes by aggregate.
+    fine.start.clear();
+    fine.start.resize(nc + 1, 0);
+    for &g in &fine.agg {
+        fine.start[g as usize + 1] += 1;
+    }
+    for i in 0..nc {
+        fine.start[i + 1] += fine.start[i];
+    }
+    fine.members.resize(fine.agg.len(), 0);
+    let mut fill = fine.start.clone();
+    for (i, &g) in fine.agg.iter().enumerate() {
+        fine.members[fill[g as usize]] = i as u32;
+        fill[g as usize] += 1;
+    }
+}
+
+/// Scratch of one worker while summing an aggregate's row: a dense window of `(2r+1)^D` slots.
+struct Window {
+    val: Vec<f64>,
+    col: Vec<u32>,
+    touched: Vec<usize>,
+}
+
+impl Window {
+    fn new(size: usize) -> Self {
+        Window {
+            val: vec![0.0; size],
+            col: vec![u32::MAX; size],
+            touched: Vec::new(),
+        }
+    }
+}
+
+/// Coarse matrix `Pᵀ A P`: row `I` sums the fine rows of its members, columns merged by
+/// aggregate through a window indexed by the coordinate offset (in `[-r, r]^D`).
+fn galerkin<const D: usize>(a: &CsrMatrix, fine: &Level<D>, coarse: &mut Level<D>, r: i64) {
+    let nc = coarse.coords.len();
+    let width = (2 * r + 1) as usize;
+    let size = width.pow(D as u32);
+    let coords = &coarse.coords;
+    let sum_row = |w: &mut Window, ci: usize| {
+        let me = coords[ci];
+        for &i in &fine.members[fine.start[ci]..fine.start[ci + 1]] {
+            let (cols, vals) = a.row(i as usize);
+            for (&j, &v) in cols.iter().zip(vals) {
+                let cj = fine.agg[j as usize];
+                let other = coords[cj as usize];
+                let mut slot = 0usize;
+                for d in 0..D {
+                    let off = other[d] as i64 - me[d] as i64 + r;
+                    assert!(
+                        (0..width as i64).contains(&off),
+                        "multigrid: coupling beyond the aggregation window"
+                    );
+                    slot = slot * width + off as usize;
+                }
+                if w.col[slot] == u32::MAX {
+                    w.col[slot] = cj;
+                    w.touched.push(slot);
+                }
+                w.val[slot] += v;
+            }
+        }
+        w.touched.sort_unstable();
+    };
+    let mut counts = vec![0u32; nc];
+    counts.par_iter_mut().enumerate().for_each_init(
+        || Window::new(size),
+        |w, (ci, count)| {
+            sum_row(w, ci);
+            *count = w.touched.len() as u32;
+            for &s in &w.touched {
+                w.val[s] = 0.0;
+                w.col[s] = u32::MAX;
+            }
+            w.touched.clear();
+        },
+    );
+    let m = &mut coarse.a;
+    crate::parallel::prefix_sum(&counts, &mut m.row_ptr);
+    let nnz = m.row_ptr[nc];
+    m.col.resize(nnz, 0);
+    m.val.resize(nnz, 0.0);
+    let cols = crate::parallel::DisjointSlice::new(&mut m.col);
+    let vals = crate::parallel::DisjointSlice::new(&mut m.val);
+    let row_ptr = &m.row_ptr;
+    (0..nc).into_par_iter().for_each_init(
+        || Window::new(size),
+        |w, ci| {
+            sum_row(w, ci);
+            // SAFETY: rows are disjoint ranges of row_ptr.
+            let (oc, ov) = unsafe {
+                (
+                    cols.range(row_ptr[ci]..row_ptr[ci + 1]),
+                    vals.range(row_ptr[ci]..row_ptr[ci + 1]),
+                )
+            };
+            for (k, &s) in w.touched.iter().enumerate() {
+                oc[k] = w.col[s];
+                ov[k] = w.val[s];
+                w.val[s] = 0.0;
+                w.col[s] = u32::MAX;
+            }
+            w.touched.clear();
+        },
+    );
+}
+
+impl<const D: usize> Preconditioner for Multigrid<D> {
+    fn apply(&mut self, a: &CsrMatrix, r: &[f64], z: &mut [f64]) {
+        let MultigridParams { sweeps, omega } = self.params;
+        let last = self.n_levels - 1;
+        self.levels[0].b.copy_from_slice(r);
+        // Down: smooth, restrict the residual.
+        for k in 0..last {
+            let (head, tail) = self.levels.split_at_mut(k + 1);
+            let Level {
+                a: la,
+                inv_diag,
+                b,
+                x,
+                r,
+                start,
+                members,
+                ..
+            } = &mut head[k];
+            let m = if k == 0 { a } else { &*la };
+            smooth(m, inv_diag, b, x, r, sweeps, omega, true);
+            m.mul(x, r);
+            r.par_iter_mut().zip(&*b).for_each(|(r, b)| *r = b - *r);
+            let next = &mut tail[0];
+            let (start, members, res) = (&*start, &*members, &*r);
+            next.b.par_iter_mut().enumerate().for_each(|(ci, b)| {
+                *b = members[start[ci]..start[ci + 1]]
+                    .iter()
+                    .map(|&i| res[i as usize])
+                    .sum();
+            });
+        }
+        // Coarsest.
+        {
+            let Level {
+                a: la,
+                inv_diag,
+                b,
+                x,
+                r,
+                ..
+            } = &mut self.levels[last];
+            if self.coarse_ok {
+                x.copy_from_slice(b);
+                self.coarse.solve(x);
+            } else {
+                let m = if last == 0 { a } else { &*la };
+                smooth(m, inv_diag, b, x, r, 4 * sweeps, omega, true);
+            }
+        }
+        // Up: prolong the correction, smooth.
+        for k in (0..last).rev() {
+            let (head, tail) = self.levels.split_at_mut(k + 1);
+            let Level {
+                a: la,
+                inv_diag,
+                b,
+                x,
+                r,
+                agg,
+                ..
+            } = &mut head[k];
+            let xc = &tail[0].x;
+            x.par_iter_mut()
+                .zip(&*agg)
+                .for_each(|(x, &g)| *x += xc[g as usize]);
+            let m = if k == 0 { a } else { &*la };
+            smooth(m, inv_diag, b, x, r, sweeps, omega, false);
+        }
+        z.copy_from_slice(&self.levels[0].x);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::linalg::pcg::{Jacobi, Pcg, PcgParams};
+
+    /// 3D 7-point Poisson matrix on an `n³` grid, Dirichlet on the top face only.
+    fn poisson(n: usize) -> (CsrMatrix, Vec<[u32; 3]>) {
+        let id = |i: usize, j: usize, k: usize| (i * n + j) * n + k;
+        let mut m = CsrMatrix {
+            row_ptr: vec![0],
+            ..Default::default()
+        };
+        let mut coords = Vec::new();
+        for i in 0..n {
+            for j in 0..n {
+                for k in 0..n {
+                    coords.push([i as u32, j as u32, k as u32]);
+                    let mut diag = 0.0;
+                    let mut row = Vec::new();
+                    for (di, dj, dk) in [
+                        (-1, 0, 0),
+                        (1, 0, 0),
+                        (0, -1, 0),
+                        (0, 1, 0),
+                        (0, 0, -1),
+                        (0, 0, 1),
+                    ] {
+                        let (a, b, c) = (i as i64 + di, j as i64 + dj, k as i64 + dk);
+                        if c == n as i64 {
+                            diag += 1.0; // Dirichlet neighbour above
+                        } else if a >= 0 && b >= 0 && c >= 0 && a < n as i64 && b < n as i64 {
+                            diag += 1.0;
+                            row.push((id(a as usize, b as usize, c as usize) as u32, -1.0));
+                        }
+                    }
+                    row.push((id(i, j, k) as u32, diag));
+                    row.sort_by_key(|e| e.0);
+                    for (c, v) in row {
+                        m.col.push(c);
+                        m.val.push(v);
+                    }
+                    m.row_ptr.push(m.col.len());
+                }
+            }
+        }
+        (m, coords)
+    }
+
+    #[test]
+    fn multigrid_preconditioned_cg_converges_faster_and_to_the_same_answer() {
+        let (a, coords) = poisson(24);
+        let n = a.n();
+        let b: Vec<f64> = (0..n).map(|i| ((i % 17) as f64 - 8.0) * 0.1).collect();
+        let params = PcgParams {
+            tolerance: 1e-10,
+            max_iterations: 2000,
+        };
+        let mut xj = vec![0.0; n];
+        let mut jac = Jacobi::default();
+        jac.setup(&a);
+        let ij = Pcg::default()
+            .solve(&a, &b, &mut xj, &mut jac, params)
+            .unwrap();
+        let mut xm = vec![0.0; n];
+        let mut mg = Multigrid::<3>::new(MultigridParams::default());
+        mg.setup(&a, &coords, 1.0);
+        assert!(mg.level_sizes().len() >= 3, "levels {:?}", mg.level_sizes());
+        let im = Pcg::default()
+            .solve(&a, &b, &mut xm, &mut mg, params)
+            .unwrap();
+        assert!(
+            im.iterations * 2 < ij.iterations,
+            "mg {} vs jacobi {}",
+            im.iterations,
+            ij.iterations
+        );
+        let err = xj
+            .iter()
+            .zip(&xm)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        let scale = xj.iter().map(|v| v.abs()).fold(0.0, f64::max);
+        assert!(err < 1e-7 * scale, "solutions differ by {err}");
+    }
+}

@@ -1,0 +1,233 @@
+//! The MPS particle operators: number density, gradient, Laplacian, divergence.
+//!
+//! Each operator is a gather: a parallel loop over particles `i` that writes only slot `i`.
+//! The gradient, Laplacian and divergence sum over fluid and wall neighbours; dummy particles
+//! count towards the number density only.
+
+use crate::kernel::weight;
+use crate::neighbors::NeighborList;
+use crate::particles::Kind;
+use crate::Vector;
+use rayon::prelude::*;
+
+/// A read-only view of the particles and their neighbour lists.
+#[derive(Clone, Copy)]
+pub struct Particles<'a, const D: usize> {
+    pub positions: &'a [Vector<D>],
+    pub kind: &'a [Kind],
+    pub neighbors: &'a NeighborList,
+}
+
+impl<const D: usize> Particles<'_, D> {
+    pub fn len(&self) -> usize {
+        self.positions.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.positions.is_empty()
+    }
+
+    /// Calls `f(j, r_ij_vector, r_ij)` for each neighbour `j` of `i` with `r < re` whose
+    /// kind passes `keep`. `r_ij_vector = r_j − r_i`.
+    #[inline(always)]
+    pub fn for_each_within(
+        &self,
+        i: usize,
+        re: f64,
+        keep: impl Fn(Kind) -> bool,
+        mut f: impl FnMut(usize, Vector<D>, f64),
+    ) {
+        let xi = self.positions[i];
+        let re2 = re * re;
+        for &j in self.neighbors.of(i) {
+            let j = j as usize;
+            if !keep(self.kind[j]) {
+                continue;
+            }
+            let d = self.positions[j] - xi;
+            let r2 = d.norm_squared();
+            if r2 < re2 {
+                f(j, d, r2.sqrt());
+            }
+        }
+    }
+}
+
+fn all(_: Kind) -> bool {
+    true
+}
+
+/// Fluid and wall neighbours (those carrying pressure and velocity).
+pub fn with_pressure(k: Kind) -> bool {
+    k.has_pressure()
+}
+
+/// Number density `n_i = Σ_{j≠i} W(r_ij)` over all neighbours, for every non-dummy particle
+/// (dummies get 0). `re` in m.
+pub fn number_density<const D: usize>(p: Particles<D>, re: f64, out: &mut [f64]) {
+    out.par_iter_mut().enumerate().for_each(|(i, n)| {
+        let mut s = 0.0;
+        if p.kind[i].has_pressure() {
+            p.for_each_within(i, re, all, |_, _, r| s += weight(r, re));
+        }
+        *n = s;
+    });
+}
+
+/// Laplacian of a vector field at fluid particles, seed eq. (4):
+/// `⟨∇²φ⟩_i = (2D/(n0 λ)) Σ (φ_j − φ_i) W(r_ij)`; zero at wall and dummy rows.
+pub fn laplacian_vector<const D: usize>(
+    p: Particles<D>,
+    re: f64,
+    n0: f64,
+    lambda: f64,
+    field: &[Vector<D>],
+    out: &mut [Vector<D>],
+) {
+    let c = 2.0 * D as f64 / (n0 * lambda);
+    out.par_iter_mut().enumerate().for_each(|(i, o)| {
+        let mut s = Vector::<D>::zeros();
+        if p.kind[i] == Kind::Fluid {
+            let fi = field[i];
+            p.for_each_within(i, re, with_pressure, |j, _, r| {
+                s += (field[j] - fi) * weight(r, re)
+            });
+        }
+        *o = s * c;
+    });
+}
+
+/// Pressure gradient at fluid particles, seed eq. (3):
+/// `⟨∇p⟩_i = (D/n0) Σ (p_j + p_i)/r² (r_j − r_i) W(r_ij)`; zero at wall and dummy rows.
+pub fn gradient<const D: usize>(
+    p: Particles<D>,
+    re: f64,
+    n0: f64,
+    field: &[f64],
+    out: &mut [Vector<D>],
+) {
+    let c = D as f64 / n0;
+    out.par_iter_mut().enumerate().for_each(|(i, o)| {
+        let mut s = Vector::<D>::zeros();
+        if p.kind[i] == Kind::Fluid {
+            let fi = field[i];
+            p.for_each_within(i, re, with_pressure, |j, d, r| {
+                s += d * ((field[j] + fi) / (r * r) * weight(r, re));
+            });
+        }
+        *o = s * c;
+    });
+}
+
+/// Divergence of a velocity field at fluid and wall particles:
+/// `⟨∇·u⟩_i = (D/n0) Σ (u_j − u_i)·(r_j − r_i)/r² W(r_ij)`.
+pub fn divergence<const D: usize>(
+    p: Particles<D>,
+    re: f64,
+    n0: f64,
+    velocity: &[Vector<D>],
+    out: &mut [f64],
+) {
+    let c = D as f64 / n0;
+    out.par_iter_mut().enumerate().for_each(|(i, o)| {
+        let mut s = 0.0;
+        if p.kind[i].has_pressure() {
+            let ui = velocity[i];
+            p.for_each_within(i, re, with_pressure, |j, d, r| {
+                s += (velocity[j] - ui).dot(&d) / (r * r) * weight(r, re);
+            });
+        }
+        *o = s * c;
+    });
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::grid::CellGrid;
+    use crate::lattice::{for_each_offset, LatticeConstants};
+
+    /// A full lattice `[-m, m]^D` of fluid particles with spacing `l0`, and its neighbour list.
+    pub fn lattice<const D: usize>(m: i64, l0: f64, radius: f64) -> (Vec<Vector<D>>, NeighborList) {
+        let mut pos = Vec::new();
+        for_each_offset::<D>(m, |k| {
+            let mut x = Vector::<D>::zeros();
+            for d in 0..D {
+                x[d] = k[d] as f64 * l0;
+            }
+            pos.push(x);
+        });
+        let ext = (m as f64 + 1.0) * l0;
+        let mut grid = CellGrid::new(Vector::<D>::repeat(-ext), Vector::<D>::repeat(ext), radius);
+        grid.build(&pos).unwrap();
+        let mut nl = NeighborList::default();
+        nl.build(&grid, &pos, radius);
+        (pos, nl)
+    }
+
+    fn interior<const D: usize>(x: &Vector<D>, limit: f64) -> bool {
+        x.iter().all(|c| c.abs() <= limit + 1e-12)
+    }
+
+    fn exactness<const D: usize>() {
+        let l0 = 0.01;
+        let re = 2.1 * l0;
+        let (pos, nl) = lattice::<D>(6, l0, re);
+        let kind = vec![Kind::Fluid; pos.len()];
+        let p = Particles {
+            positions: &pos,
+            kind: &kind,
+            neighbors: &nl,
+        };
+        let lc = LatticeConstants::full::<D>(l0, re);
+        // number density equals n0 inside
+        let mut n = vec![0.0; pos.len()];
+        number_density(p, re, &mut n);
+        // gradient of a linear field
+        let g = Vector::<D>::from_fn(|d, _| 1.5 - d as f64);
+        let phi: Vec<f64> = pos.iter().map(|x| 3.0 + g.dot(x)).collect();
+        let mut grad = vec![Vector::<D>::zeros(); pos.len()];
+        gradient(p, re, lc.n0, &phi, &mut grad);
+        // Laplacian of |x|² (componentwise field (|x|², 0, ..))
+        let f: Vec<Vector<D>> = pos
+            .iter()
+            .map(|x| Vector::<D>::from_fn(|d, _| if d == 0 { x.norm_squared() } else { 1.0 }))
+            .collect();
+        let mut lap = vec![Vector::<D>::zeros(); pos.len()];
+        laplacian_vector(p, re, lc.n0, lc.lambda, &f, &mut lap);
+        // divergence of u = x (∇·u = D)
+        let mut div = vec![0.0; pos.len()];
+        divergence(p, re, lc.n0, &pos, &mut div);
+        let mut checked = 0;
+        for i in 0..pos.len() {
+            if interior(&pos[i], 3.0 * l0) {
+                checked += 1;
+                assert!((n[i] - lc.n0).abs() < 1e-12 * lc.n0);
+                assert!(
+                    (grad[i] - g).norm() < 1e-10,
+                    "grad {:?} vs {:?}",
+                    grad[i],
+                    g
+                );
+                assert!(
+                    (lap[i][0] - 2.0 * D as f64).abs() < 1e-9,
+                    "lap {}",
+                    lap[i][0]
+                );
+                assert!(lap[i].iter().skip(1).all(|v| v.abs() < 1e-9));
+                assert!((div[i] - D as f64).abs() < 1e-10, "div {}", div[i]);
+            }
+        }
+        assert!(checked > 0);
+    }
+
+    #[test]
+    fn operators_exact_on_full_lattice_2d() {
+        exactness::<2>();
+    }
+
+    #[test]
+    fn operators_exact_on_full_lattice_3d() {
+        exactness::<3>();
+    }
+}

@@ -1,0 +1,103 @@
+//! Deterministic parallel building blocks: chunked reductions and disjoint writes.
+//!
+//! Reductions sum fixed-size chunks in parallel and combine the partial sums in chunk order, so
+//! the result is bitwise the same for any number of threads.
+
+use rayon::prelude::*;
+use std::marker::PhantomData;
+use std::ops::Range;
+
+/// Chunk length of every deterministic reduction.
+pub const CHUNK: usize = 2048;
+
+/// `Σ f(chunk)` over `0..n` cut into [`CHUNK`]-sized ranges, combined in order.
+/// `partials` is scratch reused between calls (no allocation once warm).
+pub fn sum_chunks(
+    n: usize,
+    partials: &mut Vec<f64>,
+    f: impl Fn(Range<usize>) -> f64 + Sync + Send,
+) -> f64 {
+    (0..n.div_ceil(CHUNK))
+        .into_par_iter()
+        .map(|c| f(c * CHUNK..((c + 1) * CHUNK).min(n)))
+        .collect_into_vec(partials);
+    partials.iter().sum()
+}
+
+/// `a · b`, deterministic.
+pub fn dot(a: &[f64], b: &[f64], partials: &mut Vec<f64>) -> f64 {
+    assert_eq!(a.len(), b.len(), "dot: length mismatch");
+    sum_chunks(a.len(), partials, |r| {
+        a[r.clone()].iter().zip(&b[r]).map(|(x, y)| x * y).sum()
+    })
+}
+
+/// A mutable slice that parallel tasks write through at provably disjoint ranges.
+pub struct DisjointSlice<'a, T> {
+    ptr: *mut T,
+    len: usize,
+    _lifetime: PhantomData<&'a mut [T]>,
+}
+
+unsafe impl<T: Send> Send for DisjointSlice<'_, T> {}
+unsafe impl<T: Send> Sync for DisjointSlice<'_, T> {}
+
+impl<'a, T> DisjointSlice<'a, T> {
+    pub fn new(slice: &'a mut [T]) -> Self {
+        DisjointSlice {
+            ptr: slice.as_mut_ptr(),
+            len: slice.len(),
+            _lifetime: PhantomData,
+        }
+    }
+
+    /// The sub-slice `range`.
+    ///
+    /// # Safety
+    /// No two live sub-slices handed out by this value may overlap.
+    #[allow(clippy::mut_from_ref)]
+    pub unsafe fn range(&self, range: Range<usize>) -> &mut [T] {
+        assert!(
+            range.start <= range.end && range.end <= self.len,
+            "range out of bounds"
+        );
+        unsafe { std::slice::from_raw_parts_mut(self.ptr.add(range.start), range.len()) }
+    }
+}
+
+/// Exclusive prefix sum of `counts` into `offsets` (`offsets.len() == counts.len() + 1`).
+pub fn prefix_sum(counts: &[u32], offsets: &mut Vec<usize>) {
+    offsets.clear();
+    offsets.reserve(counts.len() + 1);
+    let mut acc = 0usize;
+    offsets.push(0);
+    for &c in counts {
+        acc += c as usize;
+        offsets.push(acc);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dot_is_the_same_for_any_pool() {
+        let a: Vec<f64> = (0..100_003).map(|i| (i as f64 * 0.37).sin()).collect();
+        let b: Vec<f64> = (0..100_003).map(|i| (i as f64 * 0.11).cos()).collect();
+        let mut p = Vec::new();
+        let one = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
+        let three = rayon::ThreadPoolBuilder::new()
+            .num_threads(3)
+            .build()
+            .unwrap();
+        let d1 = one.install(|| dot(&a, &b, &mut p));
+        let d3 = three.install(|| dot(&a, &b, &mut p));
+        assert_eq!(d1.to_bits(), d3.to_bits());
+        let exact: f64 = a.iter().zip(&b).map(|(x, y)| x * y).sum();
+        assert!((d1 - exact).abs() < 1e-9 * exact.abs().max(1.0));
+    }
+}

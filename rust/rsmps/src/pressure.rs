@@ -1,0 +1,199 @@
+//! The pressure Poisson equation (PPE): assembly into CSR with the mixed source term, and the
+//! treatment of fluid bodies that touch no free surface.
+//!
+//! `⟨∇²p⟩_i = (1−γ)(ρ/Δt)⟨∇·u*⟩_i − γ(ρ/Δt²)(n*_i − n0)/n0` (Tanaka & Masunaga 2010) at every
+//! fluid and wall particle that is not on the free surface; `p = 0` on surface particles
+//! (Dirichlet). With the Laplacian of seed eq. (4) the rows read, after a sign flip,
+//! `c Σ_j W_ij p_i − c Σ_{j unknown} W_ij p_j = −source_i`, `c = 2D/(n0 λ)`: a symmetric
+//! M-matrix, positive definite on every connected body that touches a surface particle.
+//!
+//! A body that touches none (a pocket sealed by walls, or a completely filled tank) makes the
+//! matrix singular. Such rows are found by a search from the rows next to a surface particle,
+//! and get the compressible term of Ikeda et al. (2001), `−(ρβ/Δt²)(p^{n+1} − p^n)`, with the
+//! compressibility `β` of the parameters. Their number is reported in the step statistics.
+
+use crate::kernel::weight;
+use crate::linalg::CsrMatrix;
+use crate::operators::{with_pressure, Particles};
+use crate::parallel::{prefix_sum, DisjointSlice};
+use crate::particles::Kind;
+use crate::Vector;
+use rayon::prelude::*;
+
+/// The physical coefficients of the assembly.
+#[derive(Debug, Clone, Copy)]
+pub struct PpeCoefficients {
+    /// Laplacian radius, m.
+    pub re: f64,
+    /// `2D/(n0_lap λ)`, 1/m².
+    pub laplacian: f64,
+    /// Reference number density of the source term.
+    pub n0: f64,
+    pub density: f64,
+    pub time_step: f64,
+    pub gamma: f64,
+    /// Compressibility `β`, 1/Pa, for enclosed bodies.
+    pub compressibility: f64,
+}
+
+/// The assembled system and its workspaces.
+#[derive(Debug, Clone, Default)]
+pub struct PressureSystem<const D: usize> {
+    /// particle → row, `u32::MAX` for particles that are not unknowns.
+    pub row_of: Vec<u32>,
+    /// row → particle.
+    pub unknowns: Vec<u32>,
+    pub matrix: CsrMatrix,
+    pub rhs: Vec<f64>,
+    /// Solution (and warm-start guess), Pa.
+    pub x: Vec<f64>,
+    /// Lattice coordinates of each row for the multigrid.
+    pub coords: Vec<[u32; D]>,
+    /// Rows of enclosed bodies in the last assembly.
+    pub enclosed: usize,
+    counts: Vec<u32>,
+    grounded: Vec<bool>,
+    queue: Vec<u32>,
+}
+
+impl<const D: usize> PressureSystem<D> {
+    pub fn n(&self) -> usize {
+        self.unknowns.len()
+    }
+
+    /// Assembles the PPE at the current positions. `surface`, `number_density`, `divergence` and
+    /// `previous` (pressure, Pa) are per particle; `origin` and `l0` define the lattice cells.
+    #[allow(clippy::too_many_arguments)]
+    pub fn assemble(
+        &mut self,
+        p: Particles<D>,
+        surface: &[bool],
+        number_density: &[f64],
+        divergence: &[f64],
+        previous: &[f64],
+        k: PpeCoefficients,
+        origin: Vector<D>,
+        l0: f64,
+    ) {
+        let n = p.len();
+        // Unknowns: fluid and wall particles off the surface, in particle order.
+        self.row_of.resize(n, u32::MAX);
+        self.unknowns.clear();
+        for i in 0..n {
+            if p.kind[i] != Kind::Dummy && !surface[i] {
+                self.row_of[i] = self.unknowns.len() as u32;
+                self.unknowns.push(i as u32);
+            } else {
+                self.row_of[i] = u32::MAX;
+            }
+        }
+        let rows = self.unknowns.len();
+        let (row_of, unknowns) = (&self.row_of, &self.unknowns);
+        // Pass 1: entries per row, and whether the row touches a surface particle.
+        self.counts.resize(rows, 0);
+        self.grounded.resize(rows, false);
+        self.counts
+            .par_iter_mut()
+            .zip(self.grounded.par_iter_mut())
+            .enumerate()
+            .for_each(|(r, (count, grounded))| {
+                let i = unknowns[r] as usize;
+                let (mut c, mut g) = (1u32, false);
+                p.for_each_within(i, k.re, with_pressure, |j, _, _| {
+                    if row_of[j] == u32::MAX {
+                        g = true;
+                    } else {
+                        c += 1;
+                    }
+                });
+                *count = c;
+                *grounded = g;
+            });
+        prefix_sum(&self.counts, &mut self.matrix.row_ptr);
+        let nnz = self.matrix.row_ptr[rows];
+        self.matrix.col.resize(nnz, 0);
+        self.matrix.val.resize(nnz, 0.0);
+        self.rhs.resize(rows, 0.0);
+        self.x.resize(rows, 0.0);
+        self.coords.resize(rows, [0; D]);
+        let cols = DisjointSlice::new(&mut self.matrix.col);
+        let vals = DisjointSlice::new(&mut self.matrix.val);
+        let row_ptr = &self.matrix.row_ptr;
+        let c = k.laplacian;
+        let src_div = (1.0 - k.gamma) * k.density / k.time_step;
+        let src_n = k.gamma * k.density / (k.time_step * k.time_step);
+        // Pass 2: entries (diagonal first), right-hand side, warm start, lattice coordinates.
+        self.rhs
+            .par_iter_mut()
+            .zip(self.x.par_iter_mut())
+            .zip(self.coords.par_iter_mut())
+            .enumerate()
+            .for_each(|(r, ((rhs, x), coord))| {
+                let i = unknowns[r] as usize;
+                // SAFETY: rows are disjoint ranges of row_ptr.
+                let (oc, ov) = unsafe {
+                    (
+                        cols.range(row_ptr[r]..row_ptr[r + 1]),
+                        vals.range(row_ptr[r]..row_ptr[r + 1]),
+                    )
+                };
+                oc[0] = r as u32;
+                let mut diag = 0.0;
+                let mut e = 1;
+                p.for_each_within(i, k.re, with_pressure, |j, _, dist| {
+                    let w = c * weight(dist, k.re);
+                    diag += w;
+                    if row_of[j] != u32::MAX {
+                        oc[e] = row_of[j];
+                        ov[e] = -w;
+                        e += 1;
+                    }
+                });
+                ov[0] = diag;
+                let source = src_div * divergence[i] - src_n * (number_density[i] - k.n0) / k.n0;
+                *rhs = -source;
+                *x = previous[i];
+                let xi = p.positions[i];
+                for d in 0..D {
+                    coord[d] = ((xi[d] - origin[d]) / l0 + 0.5).floor().max(0.0) as u32;
+                }
+            });
+        self.treat_enclosed(k, previous);
+    }
+
+    /// Marks every row connected to a surface particle; the rest get the compressible term.
+    fn treat_enclosed(&mut self, k: PpeCoefficients, previous: &[f64]) {
+        let rows = self.n();
+        self.queue.clear();
+        for (r, g) in self.grounded.iter().enumerate() {
+            if *g {
+                self.queue.push(r as u32);
+            }
+        }
+        let mut head = 0;
+        while head < self.queue.len() {
+            let r = self.queue[head] as usize;
+            head += 1;
+            let (cols, _) = self.matrix.row(r);
+            for &j in &cols[1..] {
+                let j = j as usize;
+                if !self.grounded[j] {
+                    self.grounded[j] = true;
+                    self.queue.push(j as u32);
+                }
+            }
+        }
+        self.enclosed = rows - self.queue.len();
+        if self.enclosed == 0 {
+            return;
+        }
+        let kappa = k.density * k.compressibility / (k.time_step * k.time_step);
+        for r in 0..rows {
+            if !self.grounded[r] {
+                let d = self.matrix.row_ptr[r];
+                self.matrix.val[d] += kappa;
+                self.rhs[r] += kappa * previous[self.unknowns[r] as usize];
+            }
+        }
+    }
+}

@@ -1,0 +1,313 @@
+//! The simulation state: particles, workspaces, clock, probes and statistics.
+
+use crate::config::{Params, PreconditionerKind};
+use crate::error::Error;
+use crate::grid::CellGrid;
+use crate::lattice::LatticeConstants;
+use crate::linalg::multigrid::{Multigrid, MultigridParams};
+use crate::linalg::pcg::{Jacobi, Pcg};
+use crate::neighbors::NeighborList;
+use crate::particles::Kind;
+use crate::pressure::PressureSystem;
+use crate::probes::{PressureProbe, ProbeSet};
+use crate::step::{PhaseTimes, StepStats};
+use crate::Vector;
+
+/// Reference constants of the full lattice, one per radius.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Constants {
+    /// `n0` at the number-density radius (source term and free surface).
+    pub n0: f64,
+    /// `n0` at the gradient radius.
+    pub n0_gradient: f64,
+    /// `n0` and `λ` (m²) at the Laplacian radius.
+    pub n0_laplacian: f64,
+    pub lambda: f64,
+}
+
+/// Totals over the run.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct RunStats {
+    pub steps: u64,
+    pub pcg_iterations: u64,
+    pub seconds: PhaseTimes,
+}
+
+/// An MPS simulation in `D` dimensions, in the tank frame.
+pub struct Simulation<const D: usize> {
+    pub(crate) params: Params<D>,
+    pub(crate) positions: Vec<Vector<D>>,
+    pub(crate) velocities: Vec<Vector<D>>,
+    pub(crate) kind: Vec<Kind>,
+    pub(crate) pressure: Vec<f64>,
+    pub(crate) number_density: Vec<f64>,
+    pub(crate) surface: Vec<bool>,
+    pub(crate) domain_min: Vector<D>,
+    pub(crate) domain_max: Vector<D>,
+    pub(crate) constants: Constants,
+    pub(crate) grid: CellGrid<D>,
+    pub(crate) neighbors: NeighborList,
+    pub(crate) work_vec: Vec<Vector<D>>,
+    pub(crate) work_scalar: Vec<f64>,
+    pub(crate) system: PressureSystem<D>,
+    pub(crate) pcg: Pcg,
+    pub(crate) jacobi: Jacobi,
+    pub(crate) multigrid: Multigrid<D>,
+    pub(crate) probes: ProbeSet<D>,
+    pub(crate) step_count: u64,
+    pub(crate) last: StepStats,
+    pub(crate) stats: RunStats,
+}
+
+impl<const D: usize> Simulation<D> {
+    /// A simulation of the given particles (all arrays of equal length) in the box
+    /// `[domain_min, domain_max]` (m), which must contain every particle.
+    pub fn new(
+        params: Params<D>,
+        positions: Vec<Vector<D>>,
+        velocities: Vec<Vector<D>>,
+        kind: Vec<Kind>,
+        domain_min: Vector<D>,
+        domain_max: Vector<D>,
+    ) -> Result<Self, Error> {
+        params.validate()?;
+        let n = positions.len();
+        if velocities.len() != n || kind.len() != n {
+            return Err(Error::InvalidInput(format!(
+                "positions ({n}), velocities ({}) and kind ({}) must have the same length",
+                velocities.len(),
+                kind.len()
+            )));
+        }
+        if n >= u32::MAX as usize {
+            return Err(Error::InvalidInput(format!("too many particles: {n}")));
+        }
+        if !kind.contains(&Kind::Fluid) {
+            return Err(Error::InvalidInput("no fluid particle".into()));
+        }
+        if (0..D).any(|d| !(domain_max[d] > domain_min[d])) {
+            return Err(Error::InvalidInput(format!(
+                "domain_max {:?} must exceed domain_min {:?} on every axis",
+                domain_max.as_slice(),
+                domain_min.as_slice()
+            )));
+        }
+        for (i, (x, u)) in positions.iter().zip(&velocities).enumerate() {
+            if x.iter().chain(u.iter()).any(|v| !v.is_finite()) {
+                return Err(Error::InvalidInput(format!(
+                    "particle {i} has a non-finite value"
+                )));
+            }
+            if (0..D).any(|d| x[d] < domain_min[d] || x[d] > domain_max[d]) {
+                return Err(Error::InvalidInput(format!(
+                    "particle {i} at {:?} lies outside the domain",
+                    x.as_slice()
+                )));
+            }
+        }
+        let l0 = params.spacing;
+        let nd = LatticeConstants::full::<D>(l0, params.re_number_density * l0);
+        let gr = LatticeConstants::full::<D>(l0, params.re_gradient * l0);
+        let lap = LatticeConstants::full::<D>(l0, params.re_laplacian * l0);
+        let constants = Constants {
+            n0: nd.n0,
+            n0_gradient: gr.n0,
+            n0_laplacian: lap.n0,
+            lambda: lap.lambda,
+        };
+        let radius = params.max_radius();
+        let mut grid = CellGrid::new(domain_min, domain_max, radius);
+        let mut neighbors = NeighborList::default();
+        grid.build(&positions)
+            .expect("particles were checked to lie inside the domain");
+        neighbors.build(&grid, &positions, radius);
+        let multigrid = Multigrid::new(MultigridParams::default());
+        let mut sim = Simulation {
+            params,
+            velocities,
+            kind,
+            pressure: vec![0.0; n],
+            number_density: vec![0.0; n],
+            surface: vec![false; n],
+            domain_min,
+            domain_max,
+            constants,
+            grid,
+            neighbors,
+            work_vec: vec![Vector::<D>::zeros(); n],
+            work_scalar: vec![0.0; n],
+            system: PressureSystem::default(),
+            pcg: Pcg::default(),
+            jacobi: Jacobi::default(),
+            multigrid,
+            probes: ProbeSet::default(),
+            step_count: 0,
+            last: StepStats::default(),
+            stats: RunStats::default(),
+            positions,
+        };
+        sim.update_surface();
+        Ok(sim)
+    }
+
+    pub fn params(&self) -> &Params<D> {
+        &self.params
+    }
+
+    pub fn constants(&self) -> Constants {
+        self.constants
+    }
+
+    /// Simulated time, s.
+    pub fn time(&self) -> f64 {
+        self.step_count as f64 * self.params.time_step
+    }
+
+    pub fn step_count(&self) -> u64 {
+        self.step_count
+    }
+
+    pub fn len(&self) -> usize {
+        self.positions.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.positions.is_empty()
+    }
+
+    pub fn positions(&self) -> &[Vector<D>] {
+        &self.positions
+    }
+
+    pub fn velocities(&self) -> &[Vector<D>] {
+        &self.velocities
+    }
+
+    pub fn kind(&self) -> &[Kind] {
+        &self.kind
+    }
+
+    /// Pressure, Pa (0 for dummies and surface particles).
+    pub fn pressure(&self) -> &[f64] {
+        &self.pressure
+    }
+
+    pub fn number_density(&self) -> &[f64] {
+        &self.number_density
+    }
+
+    pub fn free_surface(&self) -> &[bool] {
+        &self.surface
+    }
+
+    pub fn last_step(&self) -> &StepStats {
+        &self.last
+    }
+
+    pub fn stats(&self) -> &RunStats {
+        &self.stats
+    }
+
+    pub fn preconditioner(&self) -> PreconditionerKind {
+        self.params.preconditioner
+    }
+
+    /// Adds a wall pressure sensor; returns its index. `radius` in m.
+    pub fn add_pressure_probe(
+        &mut self,
+        position: Vector<D>,
+        normal: Vector<D>,
+        radius: f64,
+    ) -> Result<usize, Error> {
+        if (0..D).any(|d| position[d] < self.domain_min[d] || position[d] > self.domain_max[d]) {
+            return Err(Error::InvalidInput(format!(
+                "probe position {:?} lies outside the domain",
+                position.as_slice()
+            )));
+        }
+        let probe =
+            PressureProbe::new(position, normal, radius, self.params.spacing).ok_or_else(|| {
+                Error::InvalidInput(format!(
+                    "probe needs a non-zero normal and a radius > 0 (normal {:?}, radius {radius})",
+                    normal.as_slice()
+                ))
+            })?;
+        if !self.probes.times.is_empty() {
+            return Err(Error::InvalidInput(
+                "probes must be added before sampling starts".into(),
+            ));
+        }
+        self.probes.probes.push(probe);
+        Ok(self.probes.probes.len() - 1)
+    }
+
+    /// Seconds between probe samples (0: every step). The first sample is taken now.
+    pub fn set_probe_interval(&mut self, interval: f64) -> Result<(), Error> {
+        if !(interval.is_finite() && interval >= 0.0) {
+            return Err(Error::InvalidInput(format!(
+                "probe interval {interval} must be ≥ 0"
+            )));
+        }
+        self.probes.set_interval(interval, self.time());
+        Ok(())
+    }
+
+    pub fn probe_count(&self) -> usize {
+        self.probes.probes.len()
+    }
+
+    /// Takes the buffered samples: `(times, values, validity)`, the latter two row-major
+    /// `(samples, probes)`.
+    pub fn take_probe_samples(&mut self) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+        (
+            std::mem::take(&mut self.probes.times),
+            std::mem::take(&mut self.probes.values),
+            std::mem::take(&mut self.probes.validity),
+        )
+    }
+
+    /// Steps until the simulated time reaches `t` (to within half a step), calling
+    /// `interrupted` between steps; stops early (Ok) when it returns true.
+    pub fn advance_to(
+        &mut self,
+        t: f64,
+        mut interrupted: impl FnMut() -> bool,
+    ) -> Result<(), Error> {
+        while self.time() < t - 0.5 * self.params.time_step {
+            self.step()?;
+            if interrupted() {
+                break;
+            }
+        }
+        Ok(())
+    }
+
+    pub(crate) fn preconditioned_solve(
+        &mut self,
+    ) -> Result<crate::linalg::PcgInfo, crate::linalg::PcgError> {
+        let sys = &mut self.system;
+        match self.params.preconditioner {
+            PreconditionerKind::Jacobi => {
+                self.jacobi.setup(&sys.matrix);
+                self.pcg.solve(
+                    &sys.matrix,
+                    &sys.rhs,
+                    &mut sys.x,
+                    &mut self.jacobi,
+                    self.params.pcg,
+                )
+            }
+            PreconditionerKind::Multigrid => {
+                self.multigrid
+                    .setup(&sys.matrix, &sys.coords, self.params.re_laplacian);
+                self.pcg.solve(
+                    &sys.matrix,
+                    &sys.rhs,
+                    &mut sys.x,
+                    &mut self.multigrid,
+                    self.params.pcg,
+                )
+            }
+        }
+    }
+}

@@ -1,0 +1,349 @@
+//! One semi-implicit MPS time step (SPEC §1):
+//! neighbours → explicit prediction → collision → number density and free surface →
+//! PPE assembly and PCG solve → pressure-gradient correction → checks → probes.
+
+use crate::collision;
+use crate::error::Error;
+use crate::free_surface::{self, SurfaceThresholds};
+use crate::operators::{self, Particles};
+use crate::particles::Kind;
+use crate::pressure::PpeCoefficients;
+use crate::simulation::Simulation;
+use crate::Vector;
+use rayon::prelude::*;
+use std::time::Instant;
+
+/// Wall-clock seconds spent in each phase.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PhaseTimes {
+    pub neighbors: f64,
+    pub explicit: f64,
+    pub collision: f64,
+    pub surface: f64,
+    pub assembly: f64,
+    pub solve: f64,
+    pub correction: f64,
+    pub probes: f64,
+}
+
+impl PhaseTimes {
+    pub fn add(&mut self, o: &PhaseTimes) {
+        self.neighbors += o.neighbors;
+        self.explicit += o.explicit;
+        self.collision += o.collision;
+        self.surface += o.surface;
+        self.assembly += o.assembly;
+        self.solve += o.solve;
+        self.correction += o.correction;
+        self.probes += o.probes;
+    }
+
+    pub fn total(&self) -> f64 {
+        self.neighbors
+            + self.explicit
+            + self.collision
+            + self.surface
+            + self.assembly
+            + self.solve
+            + self.correction
+            + self.probes
+    }
+
+    /// `(name, seconds)` pairs in step order.
+    pub fn named(&self) -> [(&'static str, f64); 8] {
+        [
+            ("neighbors", self.neighbors),
+            ("explicit", self.explicit),
+            ("collision", self.collision),
+            ("surface", self.surface),
+            ("assembly", self.assembly),
+            ("solve", self.solve),
+            ("correction", self.correction),
+            ("probes", self.probes),
+        ]
+    }
+}
+
+/// What the last step did.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StepStats {
+    pub pcg_iterations: usize,
+    pub pcg_residual: f64,
+    /// Unknowns of the pressure equation.
+    pub unknowns: usize,
+    pub surface_particles: usize,
+    /// Unknowns in bodies without a free surface (given the compressible term).
+    pub enclosed_particles: usize,
+    /// `max |u| Δt / l0` after the step.
+    pub courant: f64,
+    pub seconds: PhaseTimes,
+}
+
+fn lap(t: &mut Instant) -> f64 {
+    let now = Instant::now();
+    let s = now.duration_since(*t).as_secs_f64();
+    *t = now;
+    s
+}
+
+impl<const D: usize> Simulation<D> {
+    /// Number density and free-surface flags at the current positions.
+    pub(crate) fn update_surface(&mut self) {
+        let l0 = self.params.spacing;
+        let re = self.params.re_number_density * l0;
+        let p = Particles {
+            positions: &self.positions,
+            kind: &self.kind,
+            neighbors: &self.neighbors,
+        };
+        operators::number_density(p, re, &mut self.number_density);
+        let t = SurfaceThresholds {
+            n_low: self.params.surface_n_low,
+            n_high: self.params.surface_n_high,
+            alpha: self.params.surface_alpha,
+        };
+        free_surface::detect(
+            p,
+            re,
+            self.constants.n0,
+            &self.number_density,
+            t,
+            &mut self.surface,
+        );
+    }
+
+    fn solver_error(&self, message: String) -> Error {
+        Error::Solver {
+            time: self.time(),
+            step: self.step_count,
+            message,
+        }
+    }
+
+    /// Advances one time step `Δt`.
+    pub fn step(&mut self) -> Result<&StepStats, Error> {
+        let mut clock = Instant::now();
+        let mut sec = PhaseTimes::default();
+        let prm = self.params.clone();
+        let (l0, dt) = (prm.spacing, prm.time_step);
+        let c = self.constants;
+
+        // 1. Neighbour lists at r^n.
+        let radius = prm.max_radius();
+        if let Err(i) = self.grid.build(&self.positions) {
+            return Err(self.solver_error(format!(
+                "particle {i} ({:?}) at {:?} is outside the tank domain",
+                self.kind[i],
+                self.positions[i].as_slice()
+            )));
+        }
+        self.neighbors.build(&self.grid, &self.positions, radius);
+        sec.neighbors = lap(&mut clock);
+
+        // 2. Explicit prediction: u* = u + Δt (ν ∇²u + g), r* = r + Δt u*.
+        let re_lap = prm.re_laplacian * l0;
+        operators::laplacian_vector(
+            Particles {
+                positions: &self.positions,
+                kind: &self.kind,
+                neighbors: &self.neighbors,
+            },
+            re_lap,
+            c.n0_laplacian,
+            c.lambda,
+            &self.velocities,
+            &mut self.work_vec,
+        );
+        let (nu, g) = (prm.viscosity, prm.gravity);
+        self.velocities
+            .par_iter_mut()
+            .zip(self.positions.par_iter_mut())
+            .zip(self.work_vec.par_iter())
+            .zip(self.kind.par_iter())
+            .for_each(|(((u, x), lap_u), k)| {
+                if *k == Kind::Fluid {
+                    *u += (lap_u * nu + g) * dt;
+                    *x += *u * dt;
+                }
+            });
+        sec.explicit = lap(&mut clock);
+
+        // 3. Collision correction.
+        if prm.collision_distance > 0.0 {
+            collision::corrections(
+                Particles {
+                    positions: &self.positions,
+                    kind: &self.kind,
+                    neighbors: &self.neighbors,
+                },
+                &self.velocities,
+                prm.collision_distance * l0,
+                prm.collision_coefficient,
+                &mut self.work_vec,
+            );
+            self.velocities
+                .par_iter_mut()
+                .zip(self.positions.par_iter_mut())
+                .zip(self.work_vec.par_iter())
+                .for_each(|((u, x), du)| {
+                    *u += du;
+                    *x += du * dt;
+                });
+        }
+        sec.collision = lap(&mut clock);
+
+        // 4. Number density n* and the free surface.
+        self.update_surface();
+        sec.surface = lap(&mut clock);
+
+        // 5. Pressure Poisson equation.
+        operators::divergence(
+            Particles {
+                positions: &self.positions,
+                kind: &self.kind,
+                neighbors: &self.neighbors,
+            },
+            prm.re_gradient * l0,
+            c.n0_gradient,
+            &self.velocities,
+            &mut self.work_scalar,
+        );
+        let k = PpeCoefficients {
+            re: re_lap,
+            laplacian: 2.0 * D as f64 / (c.n0_laplacian * c.lambda),
+            n0: c.n0,
+            density: prm.density,
+            time_step: dt,
+            gamma: prm.source_gamma,
+            compressibility: prm.compressibility,
+        };
+        let view = Particles {
+            positions: &self.positions,
+            kind: &self.kind,
+            neighbors: &self.neighbors,
+        };
+        self.system.assemble(
+            view,
+            &self.surface,
+            &self.number_density,
+            &self.work_scalar,
+            &self.pressure,
+            k,
+            self.domain_min,
+            l0,
+        );
+        sec.assembly = lap(&mut clock);
+        let info = self
+            .preconditioned_solve()
+            .map_err(|e| self.solver_error(e.to_string()))?;
+        sec.solve = lap(&mut clock);
+
+        // 6. Pressure of every particle (clamped), then the correction
+        //    u = u* − (Δt/ρ)∇p, r = r* + Δt (u − u*).
+        let clamp = prm.clamp_negative_pressure;
+        let (row_of, x) = (&self.system.row_of, &self.system.x);
+        self.pressure.par_iter_mut().enumerate().for_each(|(i, p)| {
+            let r = row_of[i];
+            *p = if r == u32::MAX {
+                0.0
+            } else if clamp {
+                x[r as usize].max(0.0)
+            } else {
+                x[r as usize]
+            };
+        });
+        operators::gradient(
+            Particles {
+                positions: &self.positions,
+                kind: &self.kind,
+                neighbors: &self.neighbors,
+            },
+            prm.re_gradient * l0,
+            c.n0_gradient,
+            &self.pressure,
+            &mut self.work_vec,
+        );
+        let f = dt / prm.density;
+        self.velocities
+            .par_iter_mut()
+            .zip(self.positions.par_iter_mut())
+            .zip(self.work_vec.par_iter())
+            .zip(self.kind.par_iter())
+            .for_each(|(((u, x), grad), k)| {
+                if *k == Kind::Fluid {
+                    let du = grad * (-f);
+                    *u += du;
+                    *x += du * dt;
+                }
+            });
+        self.step_count += 1;
+        self.check()?;
+        sec.correction = lap(&mut clock);
+
+        // 7. Probes.
+        if self.probes.due(self.time(), dt) {
+            let t = self.time();
+            self.probes
+                .record(t, &self.grid, &self.positions, &self.kind, &self.pressure);
+        }
+        sec.probes = lap(&mut clock);
+
+        let courant = self
+            .velocities
+            .par_iter()
+            .map(|u| u.norm())
+            .reduce(|| 0.0, f64::max)
+            * dt
+            / l0;
+        self.last = StepStats {
+            pcg_iterations: info.iterations,
+            pcg_residual: info.residual,
+            unknowns: self.system.n(),
+            surface_particles: self.surface.par_iter().filter(|s| **s).count(),
+            enclosed_particles: self.system.enclosed,
+            courant,
+            seconds: sec,
+        };
+        self.stats.steps += 1;
+        self.stats.pcg_iterations += info.iterations as u64;
+        self.stats.seconds.add(&sec);
+        Ok(&self.last)
+    }
+
+    /// Stops the run on a non-finite value, an escaped particle or a Courant number beyond the
+    /// limit, naming the first offending particle.
+    fn check(&self) -> Result<(), Error> {
+        let (lo, hi) = (self.domain_min, self.domain_max);
+        let umax = self.params.courant_max * self.params.spacing / self.params.time_step;
+        let bad = |x: &Vector<D>, u: &Vector<D>| {
+            x.iter().chain(u.iter()).any(|v| !v.is_finite())
+                || (0..D).any(|d| x[d] < lo[d] || x[d] > hi[d])
+                || u.norm() > umax
+        };
+        let first = self
+            .positions
+            .par_iter()
+            .zip(self.velocities.par_iter())
+            .position_first(|(x, u)| bad(x, u));
+        let Some(i) = first else { return Ok(()) };
+        let (x, u) = (self.positions[i], self.velocities[i]);
+        let what = if x.iter().chain(u.iter()).any(|v| !v.is_finite()) {
+            "has a non-finite position or velocity".to_string()
+        } else if (0..D).any(|d| x[d] < lo[d] || x[d] > hi[d]) {
+            "left the tank domain".to_string()
+        } else {
+            format!(
+                "moves at {:.3} m/s, Courant number {:.3} > courant_max {}",
+                u.norm(),
+                u.norm() * self.params.time_step / self.params.spacing,
+                self.params.courant_max
+            )
+        };
+        Err(self.solver_error(format!(
+            "particle {i} ({:?}) at {:?} with velocity {:?} {what}",
+            self.kind[i],
+            x.as_slice(),
+            u.as_slice()
+        )))
+    }
+}
