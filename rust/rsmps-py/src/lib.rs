@@ -1,1 +1,436 @@
+//! Thin PyO3 layer over the rsmps core: the `Simulation` class, numpy conversion and the
+//! mapping of core errors to Python exceptions. No physics here.
 
+use numpy::ndarray::Array2;
+use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
+use pyo3::create_exception;
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use rsmps::{Error, Kind, Params, PreconditionerKind, Vector};
+use std::time::{Duration, Instant};
+
+create_exception!(
+    _rsmps,
+    SolverError,
+    PyRuntimeError,
+    "Numerical trouble during a run (NaN, an escaped particle, a Courant number too large, a \
+     pressure solve that failed). The message names the time, step, particle and value."
+);
+
+fn to_py(e: Error) -> PyErr {
+    match e {
+        Error::Solver { .. } => SolverError::new_err(e.to_string()),
+        _ => PyValueError::new_err(e.to_string()),
+    }
+}
+
+enum Inner {
+    D2(rsmps::Simulation<2>),
+    D3(rsmps::Simulation<3>),
+}
+
+/// Runs `$body` with `$s` bound to the simulation of either dimension, `$D` its dimension.
+macro_rules! with_sim {
+    ($self:expr, $s:ident, $D:ident => $body:expr) => {
+        match &$self.inner {
+            Inner::D2($s) => {
+                const $D: usize = 2;
+                $body
+            }
+            Inner::D3($s) => {
+                const $D: usize = 3;
+                $body
+            }
+        }
+    };
+}
+
+macro_rules! with_sim_mut {
+    ($self:expr, $s:ident, $D:ident => $body:expr) => {
+        match &mut $self.inner {
+            Inner::D2($s) => {
+                const $D: usize = 2;
+                $body
+            }
+            Inner::D3($s) => {
+                const $D: usize = 3;
+                $body
+            }
+        }
+    };
+}
+
+const PARAM_KEYS: &[&str] = &[
+    "spacing",
+    "time_step",
+    "density",
+    "viscosity",
+    "gravity",
+    "re_number_density",
+    "re_gradient",
+    "re_laplacian",
+    "surface_n_low",
+    "surface_n_high",
+    "surface_alpha",
+    "source_gamma",
+    "collision_distance",
+    "collision_coefficient",
+    "clamp_negative_pressure",
+    "pcg_tolerance",
+    "pcg_max_iterations",
+    "preconditioner",
+    "compressibility",
+    "courant_max",
+];
+
+fn vector<const D: usize>(name: &str, v: &[f64]) -> PyResult<Vector<D>> {
+    if v.len() != D {
+        return Err(PyValueError::new_err(format!(
+            "{name} must have {D} components, got {}",
+            v.len()
+        )));
+    }
+    Ok(Vector::<D>::from_column_slice(v))
+}
+
+fn params<const D: usize>(d: &Bound<'_, PyDict>) -> PyResult<Params<D>> {
+    for key in d.keys() {
+        let k: String = key.extract()?;
+        if !PARAM_KEYS.contains(&k.as_str()) {
+            return Err(PyValueError::new_err(format!(
+                "unknown parameter {k:?}; known: {}",
+                PARAM_KEYS.join(", ")
+            )));
+        }
+    }
+    let get = |k: &str| d.get_item(k);
+    let required = |k: &str| -> PyResult<f64> {
+        get(k)?
+            .ok_or_else(|| PyValueError::new_err(format!("parameter {k} is required")))?
+            .extract::<f64>()
+            .map_err(|_| PyValueError::new_err(format!("parameter {k} must be a number")))
+    };
+    let gravity: Vec<f64> = get("gravity")?
+        .ok_or_else(|| PyValueError::new_err("parameter gravity is required"))?
+        .extract()
+        .map_err(|_| PyValueError::new_err("parameter gravity must be a list of numbers"))?;
+    let mut p = Params::<D>::new(
+        required("spacing")?,
+        required("time_step")?,
+        vector::<D>("gravity", &gravity)?,
+    );
+    macro_rules! opt {
+        ($key:literal, $field:expr, $ty:ty) => {
+            if let Some(v) = get($key)? {
+                $field = v.extract::<$ty>().map_err(|_| {
+                    PyValueError::new_err(format!(
+                        "parameter {} must be of type {}",
+                        $key,
+                        stringify!($ty)
+                    ))
+                })?;
+            }
+        };
+    }
+    opt!("density", p.density, f64);
+    opt!("viscosity", p.viscosity, f64);
+    opt!("re_number_density", p.re_number_density, f64);
+    opt!("re_gradient", p.re_gradient, f64);
+    opt!("re_laplacian", p.re_laplacian, f64);
+    opt!("surface_n_low", p.surface_n_low, f64);
+    opt!("surface_n_high", p.surface_n_high, f64);
+    opt!("surface_alpha", p.surface_alpha, f64);
+    opt!("source_gamma", p.source_gamma, f64);
+    opt!("collision_distance", p.collision_distance, f64);
+    opt!("collision_coefficient", p.collision_coefficient, f64);
+    opt!("clamp_negative_pressure", p.clamp_negative_pressure, bool);
+    opt!("pcg_tolerance", p.pcg.tolerance, f64);
+    opt!("pcg_max_iterations", p.pcg.max_iterations, usize);
+    opt!("compressibility", p.compressibility, f64);
+    opt!("courant_max", p.courant_max, f64);
+    if let Some(v) = get("preconditioner")? {
+        let name: String = v.extract()?;
+        p.preconditioner = PreconditionerKind::parse(&name).map_err(to_py)?;
+    }
+    Ok(p)
+}
+
+fn build<const D: usize>(
+    positions: &PyReadonlyArray2<'_, f64>,
+    velocities: &PyReadonlyArray2<'_, f64>,
+    kind: &PyReadonlyArray1<'_, u8>,
+    params_dict: &Bound<'_, PyDict>,
+    domain_min: &[f64],
+    domain_max: &[f64],
+) -> PyResult<rsmps::Simulation<D>> {
+    let rows = |a: &PyReadonlyArray2<'_, f64>, name: &str| -> PyResult<Vec<Vector<D>>> {
+        let a = a.as_array();
+        if a.ncols() != D {
+            return Err(PyValueError::new_err(format!(
+                "{name} must have shape (N, {D})"
+            )));
+        }
+        Ok(a.rows()
+            .into_iter()
+            .map(|r| Vector::<D>::from_fn(|d, _| r[d]))
+            .collect())
+    };
+    let pos = rows(positions, "positions")?;
+    let vel = rows(velocities, "velocities")?;
+    let kinds = kind
+        .as_array()
+        .iter()
+        .enumerate()
+        .map(|(i, &c)| {
+            Kind::from_code(c).ok_or_else(|| {
+                PyValueError::new_err(format!(
+                    "kind[{i}] = {c}: expected 0 (fluid), 1 (wall) or 2 (dummy)"
+                ))
+            })
+        })
+        .collect::<PyResult<Vec<_>>>()?;
+    rsmps::Simulation::new(
+        params::<D>(params_dict)?,
+        pos,
+        vel,
+        kinds,
+        vector::<D>("domain_min", domain_min)?,
+        vector::<D>("domain_max", domain_max)?,
+    )
+    .map_err(to_py)
+}
+
+fn array2<'py, const D: usize>(py: Python<'py>, v: &[Vector<D>]) -> Bound<'py, PyArray2<f64>> {
+    let flat: Vec<f64> = v.iter().flat_map(|x| x.iter().copied()).collect();
+    Array2::from_shape_vec((v.len(), D), flat)
+        .expect("shape matches")
+        .into_pyarray(py)
+}
+
+/// An MPS simulation in the tank frame (2D or 3D, from `positions.shape[1]`).
+#[pyclass(module = "rsmps._rsmps")]
+struct Simulation {
+    inner: Inner,
+}
+
+#[pymethods]
+impl Simulation {
+    #[new]
+    fn new(
+        positions: PyReadonlyArray2<'_, f64>,
+        velocities: PyReadonlyArray2<'_, f64>,
+        kind: PyReadonlyArray1<'_, u8>,
+        params: &Bound<'_, PyDict>,
+        domain_min: Vec<f64>,
+        domain_max: Vec<f64>,
+    ) -> PyResult<Self> {
+        let d = positions.as_array().ncols();
+        let inner = match d {
+            2 => Inner::D2(build::<2>(
+                &positions,
+                &velocities,
+                &kind,
+                params,
+                &domain_min,
+                &domain_max,
+            )?),
+            3 => Inner::D3(build::<3>(
+                &positions,
+                &velocities,
+                &kind,
+                params,
+                &domain_min,
+                &domain_max,
+            )?),
+            _ => {
+                return Err(PyValueError::new_err(format!(
+                    "positions must have shape (N, 2) or (N, 3), got {d} columns"
+                )))
+            }
+        };
+        Ok(Simulation { inner })
+    }
+
+    #[getter]
+    fn dimension(&self) -> usize {
+        with_sim!(self, _s, D => D)
+    }
+
+    #[getter]
+    fn n_particles(&self) -> usize {
+        with_sim!(self, s, _D => s.len())
+    }
+
+    #[getter]
+    fn time(&self) -> f64 {
+        with_sim!(self, s, _D => s.time())
+    }
+
+    #[getter]
+    fn step_count(&self) -> u64 {
+        with_sim!(self, s, _D => s.step_count())
+    }
+
+    #[getter]
+    fn n0(&self) -> f64 {
+        with_sim!(self, s, _D => s.constants().n0)
+    }
+
+    #[getter]
+    fn n0_laplacian(&self) -> f64 {
+        with_sim!(self, s, _D => s.constants().n0_laplacian)
+    }
+
+    #[getter]
+    fn lambda_laplacian(&self) -> f64 {
+        with_sim!(self, s, _D => s.constants().lambda)
+    }
+
+    /// Adds a wall pressure sensor at `position` with inward `normal` and sensing `radius` (m).
+    fn add_pressure_probe(
+        &mut self,
+        position: Vec<f64>,
+        normal: Vec<f64>,
+        radius: f64,
+    ) -> PyResult<usize> {
+        with_sim_mut!(self, s, D => {
+            let x = vector::<D>("position", &position)?;
+            let n = vector::<D>("normal", &normal)?;
+            s.add_pressure_probe(x, n, radius).map_err(to_py)
+        })
+    }
+
+    /// Seconds between probe samples; 0 samples every step.
+    fn set_probe_interval(&mut self, interval: f64) -> PyResult<()> {
+        with_sim_mut!(self, s, _D => s.set_probe_interval(interval).map_err(to_py))
+    }
+
+    /// Steps until the simulated time reaches `t` (s). Releases the GIL; Ctrl-C raises
+    /// KeyboardInterrupt between steps.
+    fn advance_to(&mut self, py: Python<'_>, t: f64) -> PyResult<()> {
+        loop {
+            let done = with_sim_mut!(self, s, _D => {
+                let dt = s.params().time_step;
+                if s.time() >= t - 0.5 * dt {
+                    true
+                } else {
+                    let start = Instant::now();
+                    py.detach(|| {
+                        s.advance_to(t, || start.elapsed() > Duration::from_millis(200))
+                    })
+                    .map_err(to_py)?;
+                    false
+                }
+            });
+            if done {
+                return Ok(());
+            }
+            py.check_signals()?;
+        }
+    }
+
+    /// One time step.
+    fn step(&mut self, py: Python<'_>) -> PyResult<()> {
+        with_sim_mut!(self, s, _D => py.detach(|| s.step().map(|_| ())).map_err(to_py))
+    }
+
+    /// `(time (K,), value (K, M) in Pa, validity (K, M))`; empties the buffer.
+    #[allow(clippy::type_complexity)]
+    fn take_probe_samples<'py>(
+        &mut self,
+        py: Python<'py>,
+    ) -> (
+        Bound<'py, PyArray1<f64>>,
+        Bound<'py, PyArray2<f64>>,
+        Bound<'py, PyArray2<f64>>,
+    ) {
+        with_sim_mut!(self, s, _D => {
+            let m = s.probe_count();
+            let (t, v, q) = s.take_probe_samples();
+            let k = t.len();
+            let shape = (k, m);
+            (
+                t.into_pyarray(py),
+                Array2::from_shape_vec(shape, v).expect("samples × probes").into_pyarray(py),
+                Array2::from_shape_vec(shape, q).expect("samples × probes").into_pyarray(py),
+            )
+        })
+    }
+
+    #[getter]
+    fn positions<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        with_sim!(self, s, D => array2::<D>(py, s.positions()))
+    }
+
+    #[getter]
+    fn velocities<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
+        with_sim!(self, s, D => array2::<D>(py, s.velocities()))
+    }
+
+    #[getter]
+    fn pressures<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        with_sim!(self, s, _D => s.pressure().to_vec().into_pyarray(py))
+    }
+
+    #[getter]
+    fn kind<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<u8>> {
+        with_sim!(self, s, _D => s.kind().iter().map(|k| *k as u8).collect::<Vec<_>>().into_pyarray(py))
+    }
+
+    #[getter]
+    fn free_surface<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<bool>> {
+        with_sim!(self, s, _D => s.free_surface().to_vec().into_pyarray(py))
+    }
+
+    #[getter]
+    fn number_density<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        with_sim!(self, s, _D => s.number_density().to_vec().into_pyarray(py))
+    }
+
+    /// What the last step did: PCG iterations and residual, unknowns, surface and enclosed
+    /// particles, Courant number, seconds per phase.
+    fn last_step_stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        with_sim!(self, s, _D => {
+            let l = s.last_step();
+            let d = PyDict::new(py);
+            d.set_item("pcg_iterations", l.pcg_iterations)?;
+            d.set_item("pcg_residual", l.pcg_residual)?;
+            d.set_item("unknowns", l.unknowns)?;
+            d.set_item("surface_particles", l.surface_particles)?;
+            d.set_item("enclosed_particles", l.enclosed_particles)?;
+            d.set_item("courant", l.courant)?;
+            let sec = PyDict::new(py);
+            for (k, v) in l.seconds.named() {
+                sec.set_item(k, v)?;
+            }
+            d.set_item("seconds", sec)?;
+            Ok(d)
+        })
+    }
+
+    /// Totals over the run: steps, PCG iterations, seconds per phase.
+    fn stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        with_sim!(self, s, _D => {
+            let st = s.stats();
+            let d = PyDict::new(py);
+            d.set_item("steps", st.steps)?;
+            d.set_item("pcg_iterations", st.pcg_iterations)?;
+            let sec = PyDict::new(py);
+            for (k, v) in st.seconds.named() {
+                sec.set_item(k, v)?;
+            }
+            d.set_item("seconds", sec)?;
+            d.set_item("threads", rayon::current_num_threads())?;
+            Ok(d)
+        })
+    }
+}
+
+#[pymodule]
+fn _rsmps(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<Simulation>()?;
+    m.add("SolverError", m.py().get_type::<SolverError>())?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}

@@ -73,7 +73,7 @@ mod tests {
             crate::grid::CellGrid::new(Vector::<D>::repeat(-ext), Vector::<D>::repeat(ext), re);
         grid.build(&pos).unwrap();
         let mut nl = crate::neighbors::NeighborList::default();
-        nl.build(&grid, &pos, re);
+        nl.build(&grid, &pos, re, |_| false);
         let kind = vec![Kind::Fluid; pos.len()];
         let p = Particles {
             positions: &pos,

@@ -33,11 +33,13 @@ impl NeighborList {
     /// Rebuilds the lists for `positions` with pairs `r < radius`; `grid` must be built for the
     /// same positions with `cell_size ≥ radius`. Two parallel passes (count, fill); each particle
     /// writes only its own row, so the result does not depend on the thread count.
+    /// Rows where `skip[i]` is true are left empty (dummy particles need no list).
     pub fn build<const D: usize>(
         &mut self,
         grid: &CellGrid<D>,
         positions: &[Vector<D>],
         radius: f64,
+        skip: impl Fn(usize) -> bool + Sync,
     ) {
         assert!(
             grid.cell_size() >= radius,
@@ -51,6 +53,10 @@ impl NeighborList {
             .par_iter_mut()
             .enumerate()
             .for_each(|(i, count)| {
+                if skip(i) {
+                    *count = 0;
+                    return;
+                }
                 let xi = positions[i];
                 let mut c = 0u32;
                 grid.for_each_near(&xi, 1, |j| {
@@ -67,6 +73,9 @@ impl NeighborList {
         (0..n).into_par_iter().for_each(|i| {
             // SAFETY: rows i are disjoint ranges of the prefix sum.
             let row = unsafe { out.range(offsets[i]..offsets[i + 1]) };
+            if row.is_empty() {
+                return;
+            }
             let xi = positions[i];
             let mut k = 0;
             grid.for_each_near(&xi, 1, |j| {
@@ -123,7 +132,7 @@ mod tests {
             let mut grid = CellGrid::new(min, max, re * (1.0 + 1e-9));
             grid.build(&pos).unwrap();
             let mut nl = NeighborList::default();
-            nl.build(&grid, &pos, radius);
+            nl.build(&grid, &pos, radius, |_| false);
             for i in 0..pos.len() {
                 let mut got: Vec<u32> = nl.of(i).to_vec();
                 got.sort();

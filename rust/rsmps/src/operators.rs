@@ -161,7 +161,7 @@ pub(crate) mod tests {
         let mut grid = CellGrid::new(Vector::<D>::repeat(-ext), Vector::<D>::repeat(ext), radius);
         grid.build(&pos).unwrap();
         let mut nl = NeighborList::default();
-        nl.build(&grid, &pos, radius);
+        nl.build(&grid, &pos, radius, |_| false);
         (pos, nl)
     }
 

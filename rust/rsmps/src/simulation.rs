@@ -120,7 +120,7 @@ impl<const D: usize> Simulation<D> {
         let mut neighbors = NeighborList::default();
         grid.build(&positions)
             .expect("particles were checked to lie inside the domain");
-        neighbors.build(&grid, &positions, radius);
+        neighbors.build(&grid, &positions, radius, |i| kind[i] == Kind::Dummy);
         let multigrid = Multigrid::new(MultigridParams::default());
         let mut sim = Simulation {
             params,
@@ -282,32 +282,26 @@ impl<const D: usize> Simulation<D> {
         Ok(())
     }
 
+    pub(crate) fn setup_preconditioner(&mut self) {
+        let sys = &self.system;
+        match self.params.preconditioner {
+            PreconditionerKind::Jacobi => self.jacobi.setup(&sys.matrix),
+            PreconditionerKind::Multigrid => {
+                self.multigrid
+                    .setup(&sys.matrix, &sys.coords, self.params.re_laplacian)
+            }
+        }
+    }
+
     pub(crate) fn preconditioned_solve(
         &mut self,
     ) -> Result<crate::linalg::PcgInfo, crate::linalg::PcgError> {
         let sys = &mut self.system;
-        match self.params.preconditioner {
-            PreconditionerKind::Jacobi => {
-                self.jacobi.setup(&sys.matrix);
-                self.pcg.solve(
-                    &sys.matrix,
-                    &sys.rhs,
-                    &mut sys.x,
-                    &mut self.jacobi,
-                    self.params.pcg,
-                )
-            }
-            PreconditionerKind::Multigrid => {
-                self.multigrid
-                    .setup(&sys.matrix, &sys.coords, self.params.re_laplacian);
-                self.pcg.solve(
-                    &sys.matrix,
-                    &sys.rhs,
-                    &mut sys.x,
-                    &mut self.multigrid,
-                    self.params.pcg,
-                )
-            }
-        }
+        let m: &mut dyn crate::linalg::Preconditioner = match self.params.preconditioner {
+            PreconditionerKind::Jacobi => &mut self.jacobi,
+            PreconditionerKind::Multigrid => &mut self.multigrid,
+        };
+        self.pcg
+            .solve(&sys.matrix, &sys.rhs, &mut sys.x, m, self.params.pcg)
     }
 }

@@ -21,6 +21,8 @@ pub struct PhaseTimes {
     pub collision: f64,
     pub surface: f64,
     pub assembly: f64,
+    /// Preconditioner set-up (multigrid hierarchy or Jacobi diagonal).
+    pub precondition: f64,
     pub solve: f64,
     pub correction: f64,
     pub probes: f64,
@@ -33,6 +35,7 @@ impl PhaseTimes {
         self.collision += o.collision;
         self.surface += o.surface;
         self.assembly += o.assembly;
+        self.precondition += o.precondition;
         self.solve += o.solve;
         self.correction += o.correction;
         self.probes += o.probes;
@@ -44,19 +47,21 @@ impl PhaseTimes {
             + self.collision
             + self.surface
             + self.assembly
+            + self.precondition
             + self.solve
             + self.correction
             + self.probes
     }
 
     /// `(name, seconds)` pairs in step order.
-    pub fn named(&self) -> [(&'static str, f64); 8] {
+    pub fn named(&self) -> [(&'static str, f64); 9] {
         [
             ("neighbors", self.neighbors),
             ("explicit", self.explicit),
             ("collision", self.collision),
             ("surface", self.surface),
             ("assembly", self.assembly),
+            ("precondition", self.precondition),
             ("solve", self.solve),
             ("correction", self.correction),
             ("probes", self.probes),
@@ -137,7 +142,11 @@ impl<const D: usize> Simulation<D> {
                 self.positions[i].as_slice()
             )));
         }
-        self.neighbors.build(&self.grid, &self.positions, radius);
+        let kind = &self.kind;
+        self.neighbors
+            .build(&self.grid, &self.positions, radius, |i| {
+                kind[i] == Kind::Dummy
+            });
         sec.neighbors = lap(&mut clock);
 
         // 2. Explicit prediction: u* = u + Δt (ν ∇²u + g), r* = r + Δt u*.
@@ -233,6 +242,8 @@ impl<const D: usize> Simulation<D> {
             l0,
         );
         sec.assembly = lap(&mut clock);
+        self.setup_preconditioner();
+        sec.precondition = lap(&mut clock);
         let info = self
             .preconditioned_solve()
             .map_err(|e| self.solver_error(e.to_string()))?;
