@@ -7,7 +7,7 @@ use pyo3::create_exception;
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
-use rsmps::{Error, Kind, Params, PreconditionerKind, Vector};
+use rsmps::{Error, GradientModel, Kind, Params, PreconditionerKind, Vector};
 use std::time::{Duration, Instant};
 
 create_exception!(
@@ -70,6 +70,7 @@ const PARAM_KEYS: &[&str] = &[
     "re_number_density",
     "re_gradient",
     "re_laplacian",
+    "gradient_model",
     "surface_n_low",
     "surface_n_high",
     "surface_alpha",
@@ -149,6 +150,10 @@ fn params<const D: usize>(d: &Bound<'_, PyDict>) -> PyResult<Params<D>> {
     opt!("pcg_max_iterations", p.pcg.max_iterations, usize);
     opt!("compressibility", p.compressibility, f64);
     opt!("courant_max", p.courant_max, f64);
+    if let Some(v) = get("gradient_model")? {
+        let name: String = v.extract()?;
+        p.gradient_model = GradientModel::parse(&name).map_err(to_py)?;
+    }
     if let Some(v) = get("preconditioner")? {
         let name: String = v.extract()?;
         p.preconditioner = PreconditionerKind::parse(&name).map_err(to_py)?;

@@ -27,6 +27,33 @@ impl PreconditionerKind {
     }
 }
 
+/// The pressure-gradient model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GradientModel {
+    /// `(p_j + p_i)`: Zhang & Wan's momentum-conserving form, seed eq. (3).
+    Sum,
+    /// `(p_j − p_i)`: first-order consistent on any particle arrangement.
+    Difference,
+    /// `(p_j − p̂_i)`, `p̂_i` the least pressure around `i` (Koshizuka & Oka 1996): every pair
+    /// repels.
+    Minimum,
+}
+
+impl GradientModel {
+    pub fn parse(name: &str) -> Result<Self, Error> {
+        match name {
+            "sum" => Ok(Self::Sum),
+            "difference" => Ok(Self::Difference),
+            "minimum" => Ok(Self::Minimum),
+            _ => Err(Error::param(
+                "gradient_model",
+                name,
+                "expected \"sum\", \"difference\" or \"minimum\"",
+            )),
+        }
+    }
+}
+
 /// Every parameter of one run. Radii are in units of the spacing `l0`; all else SI.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Params<const D: usize> {
@@ -44,6 +71,8 @@ pub struct Params<const D: usize> {
     pub re_number_density: f64,
     /// Radius of the pressure gradient and the velocity divergence, in l0 (2.1).
     pub re_gradient: f64,
+    /// The pressure-gradient model (see [`GradientModel`]).
+    pub gradient_model: GradientModel,
     /// Radius of the Laplacian (viscosity and pressure Poisson equation), in l0 (2.1).
     pub re_laplacian: f64,
     /// `n* ≤ surface_n_low · n0`: surface particle (seed: 0.8).
@@ -82,6 +111,7 @@ impl<const D: usize> Params<D> {
             re_number_density: 2.1,
             re_gradient: 2.1,
             re_laplacian: 2.1,
+            gradient_model: GradientModel::Minimum,
             surface_n_low: 0.8,
             surface_n_high: 0.97,
             surface_alpha: 0.5,

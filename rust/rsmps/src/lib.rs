@@ -23,7 +23,7 @@ pub mod probes;
 pub mod simulation;
 pub mod step;
 
-pub use config::{Params, PreconditionerKind};
+pub use config::{GradientModel, Params, PreconditionerKind};
 pub use error::Error;
 pub use particles::Kind;
 pub use simulation::Simulation;

@@ -1,9 +1,13 @@
 //! The MPS particle operators: number density, gradient, Laplacian, divergence.
 //!
 //! Each operator is a gather: a parallel loop over particles `i` that writes only slot `i`.
-//! The gradient, Laplacian and divergence sum over fluid and wall neighbours; dummy particles
-//! count towards the number density only.
+//! The operators sum over every neighbour, dummies included: walls and dummies are at rest in the
+//! tank frame, and a dummy carries the pressure of its wall particle (see `Simulation`), so that
+//! a fluid particle next to a wall sees a full, symmetric neighbourhood. Leaving the dummies out
+//! would leave the `p_i Σ (r_j − r_i) W / r²` part of the gradient unbalanced and push the fluid
+//! into the walls (the 2D dam break blew up at the corner that way).
 
+use crate::config::GradientModel;
 use crate::kernel::weight;
 use crate::neighbors::NeighborList;
 use crate::particles::Kind;
@@ -53,11 +57,12 @@ impl<const D: usize> Particles<'_, D> {
     }
 }
 
-fn all(_: Kind) -> bool {
+/// Every neighbour.
+pub fn all(_: Kind) -> bool {
     true
 }
 
-/// Fluid and wall neighbours (those carrying pressure and velocity).
+/// Fluid and wall neighbours: the unknowns of the pressure equation.
 pub fn with_pressure(k: Kind) -> bool {
     k.has_pressure()
 }
@@ -89,20 +94,19 @@ pub fn laplacian_vector<const D: usize>(
         let mut s = Vector::<D>::zeros();
         if p.kind[i] == Kind::Fluid {
             let fi = field[i];
-            p.for_each_within(i, re, with_pressure, |j, _, r| {
-                s += (field[j] - fi) * weight(r, re)
-            });
+            p.for_each_within(i, re, all, |j, _, r| s += (field[j] - fi) * weight(r, re));
         }
         *o = s * c;
     });
 }
 
-/// Pressure gradient at fluid particles, seed eq. (3):
-/// `⟨∇p⟩_i = (D/n0) Σ (p_j + p_i)/r² (r_j − r_i) W(r_ij)`; zero at wall and dummy rows.
+/// Pressure gradient at fluid particles, `(D/n0) Σ (p_j ± p̂_i)/r² (r_j − r_i) W(r_ij)`, with
+/// the reference pressure `p̂_i` of the chosen [`GradientModel`]; zero at wall and dummy rows.
 pub fn gradient<const D: usize>(
     p: Particles<D>,
     re: f64,
     n0: f64,
+    model: GradientModel,
     field: &[f64],
     out: &mut [Vector<D>],
 ) {
@@ -110,9 +114,17 @@ pub fn gradient<const D: usize>(
     out.par_iter_mut().enumerate().for_each(|(i, o)| {
         let mut s = Vector::<D>::zeros();
         if p.kind[i] == Kind::Fluid {
-            let fi = field[i];
-            p.for_each_within(i, re, with_pressure, |j, d, r| {
-                s += d * ((field[j] + fi) / (r * r) * weight(r, re));
+            let reference = match model {
+                GradientModel::Sum => -field[i],
+                GradientModel::Difference => field[i],
+                GradientModel::Minimum => {
+                    let mut m = field[i];
+                    p.for_each_within(i, re, all, |j, _, _| m = m.min(field[j]));
+                    m
+                }
+            };
+            p.for_each_within(i, re, all, |j, d, r| {
+                s += d * ((field[j] - reference) / (r * r) * weight(r, re));
             });
         }
         *o = s * c;
@@ -133,7 +145,7 @@ pub fn divergence<const D: usize>(
         let mut s = 0.0;
         if p.kind[i].has_pressure() {
             let ui = velocity[i];
-            p.for_each_within(i, re, with_pressure, |j, d, r| {
+            p.for_each_within(i, re, all, |j, d, r| {
                 s += (velocity[j] - ui).dot(&d) / (r * r) * weight(r, re);
             });
         }
@@ -169,7 +181,7 @@ pub(crate) mod tests {
         x.iter().all(|c| c.abs() <= limit + 1e-12)
     }
 
-    fn exactness<const D: usize>() {
+    fn exactness<const D: usize>(model: GradientModel) {
         let l0 = 0.01;
         let re = 2.1 * l0;
         let (pos, nl) = lattice::<D>(6, l0, re);
@@ -187,7 +199,7 @@ pub(crate) mod tests {
         let g = Vector::<D>::from_fn(|d, _| 1.5 - d as f64);
         let phi: Vec<f64> = pos.iter().map(|x| 3.0 + g.dot(x)).collect();
         let mut grad = vec![Vector::<D>::zeros(); pos.len()];
-        gradient(p, re, lc.n0, &phi, &mut grad);
+        gradient(p, re, lc.n0, model, &phi, &mut grad);
         // Laplacian of |x|² (componentwise field (|x|², 0, ..))
         let f: Vec<Vector<D>> = pos
             .iter()
@@ -223,11 +235,23 @@ pub(crate) mod tests {
 
     #[test]
     fn operators_exact_on_full_lattice_2d() {
-        exactness::<2>();
+        for m in [
+            GradientModel::Sum,
+            GradientModel::Difference,
+            GradientModel::Minimum,
+        ] {
+            exactness::<2>(m);
+        }
     }
 
     #[test]
     fn operators_exact_on_full_lattice_3d() {
-        exactness::<3>();
+        for m in [
+            GradientModel::Sum,
+            GradientModel::Difference,
+            GradientModel::Minimum,
+        ] {
+            exactness::<3>(m);
+        }
     }
 }

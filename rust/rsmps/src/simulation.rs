@@ -42,6 +42,9 @@ pub struct Simulation<const D: usize> {
     pub(crate) pressure: Vec<f64>,
     pub(crate) number_density: Vec<f64>,
     pub(crate) surface: Vec<bool>,
+    /// For each dummy particle the wall particle whose pressure it carries (`u32::MAX` for
+    /// fluid and wall particles, and for a dummy with no wall particle near it).
+    pub(crate) wall_of: Vec<u32>,
     pub(crate) domain_min: Vector<D>,
     pub(crate) domain_max: Vector<D>,
     pub(crate) constants: Constants,
@@ -57,6 +60,38 @@ pub struct Simulation<const D: usize> {
     pub(crate) step_count: u64,
     pub(crate) last: StepStats,
     pub(crate) stats: RunStats,
+}
+
+/// The nearest wall particle of every dummy (ties to the lower index). Walls and dummies are at
+/// rest in the tank frame, so this is computed once.
+fn nearest_walls<const D: usize>(
+    grid: &CellGrid<D>,
+    positions: &[Vector<D>],
+    kind: &[Kind],
+    params: &Params<D>,
+) -> Vec<u32> {
+    use rayon::prelude::*;
+    let l0 = params.spacing;
+    let reach_m = (params.re_number_density * (D as f64).sqrt() + 1.0) * l0;
+    let reach = (reach_m / grid.cell_size()).ceil() as usize + 1;
+    (0..positions.len())
+        .into_par_iter()
+        .map(|i| {
+            if kind[i] != Kind::Dummy {
+                return u32::MAX;
+            }
+            let mut best = (f64::INFINITY, u32::MAX);
+            grid.for_each_near(&positions[i], reach, |j| {
+                if kind[j] == Kind::Wall {
+                    let d = (positions[j] - positions[i]).norm_squared();
+                    if d < best.0 || (d == best.0 && (j as u32) < best.1) {
+                        best = (d, j as u32);
+                    }
+                }
+            });
+            best.1
+        })
+        .collect()
 }
 
 impl<const D: usize> Simulation<D> {
@@ -121,6 +156,7 @@ impl<const D: usize> Simulation<D> {
         grid.build(&positions)
             .expect("particles were checked to lie inside the domain");
         neighbors.build(&grid, &positions, radius, |i| kind[i] == Kind::Dummy);
+        let wall_of = nearest_walls(&grid, &positions, &kind, &params);
         let multigrid = Multigrid::new(MultigridParams::default());
         let mut sim = Simulation {
             params,
@@ -129,6 +165,7 @@ impl<const D: usize> Simulation<D> {
             pressure: vec![0.0; n],
             number_density: vec![0.0; n],
             surface: vec![false; n],
+            wall_of,
             domain_min,
             domain_max,
             constants,

@@ -249,18 +249,25 @@ impl<const D: usize> Simulation<D> {
             .map_err(|e| self.solver_error(e.to_string()))?;
         sec.solve = lap(&mut clock);
 
-        // 6. Pressure of every particle (clamped), then the correction
-        //    u = u* − (Δt/ρ)∇p, r = r* + Δt (u − u*).
+        // 6. Pressure of every particle (clamped; a dummy carries its wall particle's), then
+        //    the correction u = u* − (Δt/ρ)∇p, r = r* + Δt (u − u*).
         let clamp = prm.clamp_negative_pressure;
         let (row_of, x) = (&self.system.row_of, &self.system.x);
-        self.pressure.par_iter_mut().enumerate().for_each(|(i, p)| {
+        let solved = |i: usize| {
             let r = row_of[i];
-            *p = if r == u32::MAX {
+            if r == u32::MAX {
                 0.0
             } else if clamp {
                 x[r as usize].max(0.0)
             } else {
                 x[r as usize]
+            }
+        };
+        let wall_of = &self.wall_of;
+        self.pressure.par_iter_mut().enumerate().for_each(|(i, p)| {
+            *p = match wall_of[i] {
+                u32::MAX => solved(i),
+                w => solved(w as usize),
             };
         });
         operators::gradient(
@@ -271,6 +278,7 @@ impl<const D: usize> Simulation<D> {
             },
             prm.re_gradient * l0,
             c.n0_gradient,
+            prm.gradient_model,
             &self.pressure,
             &mut self.work_vec,
         );

@@ -29,8 +29,8 @@ pub struct MultigridParams {
 impl Default for MultigridParams {
     fn default() -> Self {
         MultigridParams {
-            sweeps: 2,
-            omega: 0.7,
+            sweeps: 1,
+            omega: 0.9,
         }
     }
 }

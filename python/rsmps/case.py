@@ -1,0 +1,722 @@
+"""Case files: the TOML schema, its validation and the resolved, immutable `Case`.
+
+A case file is TOML with the sections of `SCHEMA` (SPEC §6). Every key has a type, a unit, a
+default and a range; an unknown key, a wrong type or a value out of range is a `CaseError`
+naming the file, the dotted key and the value, raised before any heavy work. Coordinates are in
+the tank frame: origin at the centre of the tank bottom, 3D (x, y, z) with z up, 2D (x, z).
+
+`load_case(path, spacing=0.01, end=1.0)` overrides keys by their (unique) short name;
+`load_case(path, set={"time.end": 1.0})` overrides by dotted name. Overrides are validated
+exactly like the file.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import re
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from rsmps import geometry
+from rsmps.errors import CaseError
+
+# --------------------------------------------------------------------------------------------
+# The schema: one table for every key, so docs can be generated from it.
+# --------------------------------------------------------------------------------------------
+
+
+class _Marker:
+    def __init__(self, name: str) -> None:
+        self.name = name
+
+    def __repr__(self) -> str:
+        return self.name
+
+
+REQUIRED = _Marker("required")
+"""Default of a key that must be given."""
+DERIVED = _Marker("derived")
+"""Default of a key computed from other keys; `Key.doc` says how."""
+ABSENT = _Marker("absent")
+"""Default of an optional key whose absence means something (e.g. `fluid.depth` vs blocks)."""
+
+
+@dataclass(frozen=True)
+class Range:
+    """An interval a number must lie in; `None` is unbounded."""
+
+    low: float | None = None
+    low_inclusive: bool = False
+    high: float | None = None
+    high_inclusive: bool = True
+
+    def contains(self, x: float) -> bool:
+        if self.low is not None and (x < self.low or (x == self.low and not self.low_inclusive)):
+            return False
+        return not (
+            self.high is not None
+            and (x > self.high or (x == self.high and not self.high_inclusive))
+        )
+
+    def __str__(self) -> str:
+        if self.high is None:
+            return f"{'>=' if self.low_inclusive else '>'} {self.low:g}"
+        if self.low is None:
+            return f"{'<=' if self.high_inclusive else '<'} {self.high:g}"
+        lo = "[" if self.low_inclusive else "("
+        hi = "]" if self.high_inclusive else ")"
+        return f"in {lo}{self.low:g}, {self.high:g}{hi}"
+
+
+POSITIVE = Range(0.0)
+NON_NEGATIVE = Range(0.0, low_inclusive=True)
+UNIT_INTERVAL = Range(0.0, True, 1.0, True)
+
+
+@dataclass(frozen=True)
+class Key:
+    """One case-file key: its type, unit, default, meaning and allowed values."""
+
+    type: str
+    """"float", "int", "bool", "str", "vector" (D floats), "blocks" (list of {min, max})."""
+    unit: str
+    default: Any
+    doc: str
+    range: Range | None = None
+    choices: tuple[str, ...] | None = None
+
+
+SCHEMA: dict[str, dict[str, Key]] = {
+    "case": {
+        "name": Key("str", "", DERIVED, "title of the case; default: the file name's stem"),
+        "dimension": Key("int", "", REQUIRED, "2 (x, z) or 3 (x, y, z)"),
+        "description": Key("str", "", "", "free text"),
+        "source": Key("str", "", "", "where the case comes from (paper, experiment)"),
+    },
+    "tank": {
+        "size": Key("vector", "m", REQUIRED, "[L, B, H] in 3D, [L, H] in 2D", POSITIVE),
+        "closed": Key("bool", "", True, "a roof wall at z = H"),
+    },
+    "fluid": {
+        "depth": Key("float", "m", ABSENT, "fill to this depth (exclusive with blocks)", POSITIVE),
+        "blocks": Key(
+            "blocks",
+            "m",
+            ABSENT,
+            "list of boxes {min = [...], max = [...]} filled with fluid (exclusive with depth)",
+        ),
+        "density": Key("float", "kg/m^3", 1000.0, "rho", POSITIVE),
+        "viscosity": Key("float", "m^2/s", 1.01e-6, "kinematic viscosity nu", NON_NEGATIVE),
+        "gravity": Key("float", "m/s^2", 9.81, "magnitude of gravity, along -z", NON_NEGATIVE),
+    },
+    "particles": {
+        "spacing": Key("float", "m", REQUIRED, "particle spacing l0", POSITIVE),
+    },
+    "time": {
+        "step": Key("float", "s", 5e-4, "time step dt", POSITIVE),
+        "end": Key("float", "s", REQUIRED, "simulated time at which the run stops", POSITIVE),
+    },
+    "solver": {
+        "re_number_density": Key(
+            "float", "l0", 2.1, "radius for n, free surface, collision", Range(1.0)
+        ),
+        "re_gradient": Key(
+            "float", "l0", 2.1, "radius for the pressure gradient and divergence", Range(1.0)
+        ),
+        "re_laplacian": Key(
+            "float", "l0", 2.1, "radius for the Laplacian (viscosity, PPE)", Range(1.0)
+        ),
+        "gradient_model": Key(
+            "str",
+            "",
+            "minimum",
+            "pressure gradient: sum (p_j + p_i, seed eq. 3), difference (p_j - p_i), "
+            "minimum (p_j - min p, Koshizuka & Oka 1996)",
+            choices=("sum", "difference", "minimum"),
+        ),
+        "surface_n_low": Key(
+            "float", "n0", 0.8, "n* <= this: surface particle", Range(0.0, False, 1.0)
+        ),
+        "surface_n_high": Key(
+            "float", "n0", 0.97, "n* >= this: interior particle", Range(0.0, False, 1.0)
+        ),
+        "surface_alpha": Key(
+            "float", "", 0.5, "in between: surface when |F| > alpha (seed eq. 6)", NON_NEGATIVE
+        ),
+        "source_gamma": Key("float", "", 0.01, "gamma of the mixed PPE source term", UNIT_INTERVAL),
+        "collision_distance": Key(
+            "float", "l0", 0.85, "pairs closer than this are pushed apart", Range(0.0, False, 1.0)
+        ),
+        "collision_coefficient": Key(
+            "float", "", 0.2, "restitution of the collision model", UNIT_INTERVAL
+        ),
+        "clamp_negative_pressure": Key("bool", "", True, "p < 0 set to 0 after the solve"),
+        "pcg_tolerance": Key(
+            "float", "", 1e-8, "relative residual |r|/|b| of the PCG", Range(0.0, False, 1.0, False)
+        ),
+        "pcg_max_iterations": Key("int", "", 2000, "PCG iteration limit", Range(1.0, True)),
+        "preconditioner": Key(
+            "str", "", "multigrid", "PCG preconditioner", choices=("jacobi", "multigrid")
+        ),
+        "compressibility": Key(
+            "float", "1/Pa", 4.5e-10, "added to enclosed fluid bodies only", NON_NEGATIVE
+        ),
+        "courant_max": Key("float", "", 1.0, "max |u| dt / l0 before the run stops", POSITIVE),
+    },
+    "probes": {
+        "name": Key("str", "", REQUIRED, "unique name: letters, digits, '_', '-', '.'"),
+        "kind": Key("str", "", REQUIRED, "probe kind", choices=("pressure",)),
+        "position": Key("vector", "m", REQUIRED, "a point on a tank wall, tank frame"),
+        "normal": Key(
+            "vector", "", DERIVED, "into the fluid; default: inward normal of the probe's wall"
+        ),
+        "radius": Key(
+            "float", "m", DERIVED, "sensing radius; default: 2.1 particles.spacing", POSITIVE
+        ),
+    },
+    "output": {
+        "probe_rate": Key(
+            "float", "Hz", DERIVED, "probe sampling rate; default: 1 / time.step", POSITIVE
+        ),
+        "snapshot_interval": Key(
+            "float",
+            "s",
+            0.0,
+            "time between particle snapshots, 0 = none (later version)",
+            NON_NEGATIVE,
+        ),
+    },
+}
+"""Every section and key of a case file. `[[probes]]` is an array of tables."""
+
+ARRAY_SECTIONS = frozenset({"probes"})
+
+PROBE_WALL_TOLERANCE = 0.5
+"""A probe must lie within this many particles.spacing of a wall plane (and of its extent)."""
+MIN_FLUID_PARTICLES = 8
+BYTES_PER_PARTICLE = 1024
+"""Memory budget per particle used to reject spacings too fine for the machine."""
+MAX_MEMORY_BYTES = 20 * 1024**3
+_NAME_RE = re.compile(r"^[A-Za-z0-9_.\-]+$")
+
+
+def schema_rows() -> list[tuple[str, str, str, str, str]]:
+    """(dotted key, type, unit, default, meaning) for every key: the table the docs print."""
+    rows = []
+    for section, keys in SCHEMA.items():
+        prefix = f"{section}[]" if section in ARRAY_SECTIONS else section
+        for name, key in keys.items():
+            meaning = key.doc
+            if key.range is not None:
+                meaning += f"; {key.range}"
+            if key.choices is not None:
+                meaning += "; one of " + ", ".join(key.choices)
+            rows.append((f"{prefix}.{name}", key.type, key.unit, _fmt(key.default), meaning))
+    return rows
+
+
+# --------------------------------------------------------------------------------------------
+# The resolved case.
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Tank:
+    size: tuple[float, ...]
+    """Nominal inner size, m: (L, B, H) in 3D, (L, H) in 2D."""
+    closed: bool
+
+
+@dataclass(frozen=True)
+class Block:
+    """An axis-aligned box of fluid, m, tank frame."""
+
+    min: tuple[float, ...]
+    max: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class Fluid:
+    depth: float | None
+    """m, or None when `blocks` are given."""
+    blocks: tuple[Block, ...] | None
+    density: float
+    """kg/m^3"""
+    viscosity: float
+    """m^2/s, kinematic"""
+    gravity: float
+    """m/s^2, magnitude, acting along -z"""
+
+
+@dataclass(frozen=True)
+class Time:
+    step: float
+    """s"""
+    end: float
+    """s"""
+
+    @property
+    def steps(self) -> int:
+        """Number of time steps to reach `end` (the core stops at time >= end - step/2)."""
+        return max(0, math.ceil(self.end / self.step - 0.5 - 1e-9))
+
+
+@dataclass(frozen=True)
+class Solver:
+    """The [solver] keys, passed unchanged to the core (docs/core-api.md)."""
+
+    re_number_density: float
+    re_gradient: float
+    re_laplacian: float
+    gradient_model: str
+    surface_n_low: float
+    surface_n_high: float
+    surface_alpha: float
+    source_gamma: float
+    collision_distance: float
+    collision_coefficient: float
+    clamp_negative_pressure: bool
+    pcg_tolerance: float
+    pcg_max_iterations: int
+    preconditioner: str
+    compressibility: float
+    courant_max: float
+
+
+@dataclass(frozen=True)
+class Probe:
+    name: str
+    kind: str
+    position: tuple[float, ...]
+    """m, tank frame, on a wall"""
+    normal: tuple[float, ...]
+    """unit vector into the fluid"""
+    radius: float
+    """m"""
+
+
+@dataclass(frozen=True)
+class Output:
+    probe_rate: float
+    """Hz"""
+    snapshot_interval: float
+    """s, 0 = none"""
+
+
+@dataclass(frozen=True)
+class Case:
+    """A validated case with every default filled in. Build it with `load_case`."""
+
+    path: Path
+    name: str
+    dimension: int
+    description: str
+    source: str
+    tank: Tank
+    fluid: Fluid
+    spacing: float
+    """m, l0"""
+    time: Time
+    solver: Solver
+    probes: tuple[Probe, ...]
+    output: Output
+
+    def to_dict(self) -> dict[str, Any]:
+        """The resolved case in the shape of the TOML file (loading it again gives this case)."""
+        fluid: dict[str, Any] = {}
+        if self.fluid.depth is not None:
+            fluid["depth"] = self.fluid.depth
+        if self.fluid.blocks is not None:
+            fluid["blocks"] = [{"min": list(b.min), "max": list(b.max)} for b in self.fluid.blocks]
+        fluid.update(
+            density=self.fluid.density, viscosity=self.fluid.viscosity, gravity=self.fluid.gravity
+        )
+        return {
+            "case": {
+                "name": self.name,
+                "dimension": self.dimension,
+                "description": self.description,
+                "source": self.source,
+            },
+            "tank": {"size": list(self.tank.size), "closed": self.tank.closed},
+            "fluid": fluid,
+            "particles": {"spacing": self.spacing},
+            "time": {"step": self.time.step, "end": self.time.end},
+            "solver": dict(vars(self.solver)),
+            "probes": [
+                {
+                    "name": p.name,
+                    "kind": p.kind,
+                    "position": list(p.position),
+                    "normal": list(p.normal),
+                    "radius": p.radius,
+                }
+                for p in self.probes
+            ],
+            "output": {
+                "probe_rate": self.output.probe_rate,
+                "snapshot_interval": self.output.snapshot_interval,
+            },
+        }
+
+    def to_json(self) -> str:
+        """`to_dict()` as JSON text (stored as /case in results.h5)."""
+        return json.dumps(self.to_dict(), indent=2)
+
+
+# --------------------------------------------------------------------------------------------
+# Loading and validation.
+# --------------------------------------------------------------------------------------------
+
+
+def _short_names() -> dict[str, str]:
+    """Short override name -> dotted key, for the keys whose name is unique across sections."""
+    seen: dict[str, list[str]] = {}
+    for section, keys in SCHEMA.items():
+        if section in ARRAY_SECTIONS:
+            continue
+        for name in keys:
+            seen.setdefault(name, []).append(f"{section}.{name}")
+    return {name: dotted[0] for name, dotted in seen.items() if len(dotted) == 1}
+
+
+SHORT_NAMES: dict[str, str] = _short_names()
+
+
+def load_case(path: str | Path, *, set: Mapping[str, Any] | None = None, **overrides: Any) -> Case:
+    """Read, validate and resolve the case file at `path`.
+
+    `overrides` replace keys by short name (`spacing=0.01`, `end=1.0`; see `SHORT_NAMES`),
+    `set` by dotted name (`{"time.end": 1.0}`); a value of None leaves the key alone. Raises
+    `CaseError` for any invalid content and `OSError` when the file cannot be read.
+    """
+    path = Path(path)
+    label = str(path)
+    text = path.read_text(encoding="utf-8")
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise CaseError(f"{label}: invalid TOML: {e}") from None
+
+    dotted: dict[str, Any] = {}
+    for name, value in overrides.items():
+        if name not in SHORT_NAMES:
+            allowed = ", ".join(sorted(SHORT_NAMES))
+            raise CaseError(f"{label}: unknown override {name!r}; allowed: {allowed}")
+        if value is not None:
+            dotted[SHORT_NAMES[name]] = value
+    for key, value in (set or {}).items():
+        if value is not None:
+            dotted[key] = value
+    raw = copy.deepcopy(raw)
+    for key, value in dotted.items():
+        section, _, name = key.partition(".")
+        if section not in SCHEMA or section in ARRAY_SECTIONS or name not in SCHEMA[section]:
+            allowed = ", ".join(
+                f"{s}.{k}" for s in SCHEMA if s not in ARRAY_SECTIONS for k in SCHEMA[s]
+            )
+            raise CaseError(f"{label}: cannot override {key!r}; allowed: {allowed}")
+        table = raw.setdefault(section, {})
+        if not isinstance(table, dict):
+            raise CaseError(f"{label}: {section} = {_fmt(table)}: expected a table [{section}]")
+        table[name] = value
+    return _Validator(label, path, frozenset(dotted)).case(raw)
+
+
+class _Validator:
+    """Turns the raw TOML dict into a `Case`, raising a `CaseError` at the first problem."""
+
+    def __init__(self, label: str, path: Path, overridden: frozenset[str]) -> None:
+        self.label = label
+        self.path = path
+        self.overridden = overridden
+        self.dim = 0
+
+    # -- messages ------------------------------------------------------------------------------
+
+    def fail(self, key: str, value: Any, problem: str) -> CaseError:
+        origin = " (from override)" if key in self.overridden else ""
+        return CaseError(f"{self.label}: {key} = {_fmt(value)}{origin}: {problem}")
+
+    def check_keys(self, where: str, table: dict[str, Any], allowed: Mapping[str, Any]) -> None:
+        for name in table:
+            if name not in allowed:
+                raise CaseError(
+                    f"{self.label}: unknown key {where}.{name}; allowed keys in {where}: "
+                    + ", ".join(allowed)
+                )
+
+    # -- typed values --------------------------------------------------------------------------
+
+    def number(self, key: str, value: Any, rng: Range | None) -> float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise self.fail(key, value, "expected a number")
+        x = float(value)
+        if not math.isfinite(x):
+            raise self.fail(key, value, "expected a finite number")
+        if rng is not None and not rng.contains(x):
+            raise self.fail(key, value, f"must be {rng}")
+        return x
+
+    def vector(self, key: str, value: Any, rng: Range | None = None) -> tuple[float, ...]:
+        if not isinstance(value, list) or len(value) != self.dim:
+            axes = "[x, y, z]" if self.dim == 3 else "[x, z]"
+            raise self.fail(key, value, f"expected a list of {self.dim} numbers {axes}")
+        return tuple(self.number(f"{key}[{i}]", v, rng) for i, v in enumerate(value))
+
+    def value(self, key: str, spec: Key, value: Any) -> Any:
+        if spec.type == "float":
+            return self.number(key, value, spec.range)
+        if spec.type == "int":
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise self.fail(key, value, "expected an integer")
+            if spec.range is not None and not spec.range.contains(value):
+                raise self.fail(key, value, f"must be {spec.range}")
+            return value
+        if spec.type == "bool":
+            if not isinstance(value, bool):
+                raise self.fail(key, value, "expected true or false")
+            return value
+        if spec.type == "str":
+            if not isinstance(value, str):
+                raise self.fail(key, value, "expected a string")
+            if spec.choices is not None and value not in spec.choices:
+                raise self.fail(key, value, "expected one of " + ", ".join(map(_fmt, spec.choices)))
+            return value
+        if spec.type == "vector":
+            return self.vector(key, value, spec.range)
+        if spec.type == "blocks":
+            return self.blocks(key, value)
+        raise AssertionError(spec.type)
+
+    def blocks(self, key: str, value: Any) -> tuple[Block, ...]:
+        if not isinstance(value, list) or not value:
+            raise self.fail(key, value, "expected a non-empty list of {min = [...], max = [...]}")
+        out = []
+        for i, item in enumerate(value):
+            where = f"{key}[{i}]"
+            if not isinstance(item, dict):
+                raise self.fail(where, item, "expected a table {min = [...], max = [...]}")
+            self.check_keys(where, item, {"min": None, "max": None})
+            for corner in ("min", "max"):
+                if corner not in item:
+                    raise CaseError(f"{self.label}: {where}.{corner} is required (m, tank frame)")
+            lo, hi = (
+                self.vector(f"{where}.min", item["min"]),
+                self.vector(f"{where}.max", item["max"]),
+            )
+            if not all(a < b for a, b in zip(lo, hi, strict=True)):
+                raise self.fail(where, item, "min must be below max on every axis")
+            out.append(Block(lo, hi))
+        return tuple(out)
+
+    def section(self, name: str, table: Any) -> dict[str, Any]:
+        """Typed values of the keys present in `table`; missing keys stay missing."""
+        if not isinstance(table, dict):
+            raise self.fail(name, table, f"expected a table [{name}]")
+        self.check_keys(name, table, SCHEMA[name])
+        return {k: self.value(f"{name}.{k}", SCHEMA[name][k], v) for k, v in table.items()}
+
+    def filled(self, where: str, section: str, values: dict[str, Any]) -> dict[str, Any]:
+        """`values` with the plain defaults added; REQUIRED keys must be present."""
+        out = dict(values)
+        for name, spec in SCHEMA[section].items():
+            if name in out:
+                continue
+            if spec.default is REQUIRED:
+                unit = f" ({spec.unit})" if spec.unit else ""
+                raise CaseError(f"{self.label}: {where}.{name} is required: {spec.doc}{unit}")
+            if spec.default not in (DERIVED, ABSENT):
+                out[name] = spec.default
+        return out
+
+    # -- the case ------------------------------------------------------------------------------
+
+    def case(self, raw: dict[str, Any]) -> Case:
+        for name in raw:
+            if name not in SCHEMA:
+                raise CaseError(
+                    f"{self.label}: unknown section [{name}]; allowed sections: "
+                    + ", ".join(SCHEMA)
+                )
+        head_raw = raw.get("case", {})
+        if isinstance(head_raw, dict) and "dimension" in head_raw:
+            dim = head_raw["dimension"]
+            if type(dim) is not int or dim not in (2, 3):
+                raise self.fail("case.dimension", dim, "expected 2 or 3")
+            self.dim = dim
+        head = self.filled("case", "case", self.section("case", head_raw))
+        head.setdefault("name", self.path.stem)
+
+        tank = Tank(**self.filled("tank", "tank", self.section("tank", raw.get("tank", {}))))
+        spacing = self.filled(
+            "particles", "particles", self.section("particles", raw.get("particles", {}))
+        )["spacing"]
+        time = Time(**self.filled("time", "time", self.section("time", raw.get("time", {}))))
+        if time.step > time.end:
+            raise self.fail("time.step", time.step, f"must not exceed time.end = {_fmt(time.end)}")
+        solver = Solver(
+            **self.filled("solver", "solver", self.section("solver", raw.get("solver", {})))
+        )
+        if not solver.surface_n_low < solver.surface_n_high:
+            raise self.fail(
+                "solver.surface_n_low",
+                solver.surface_n_low,
+                f"must be below solver.surface_n_high = {_fmt(solver.surface_n_high)}",
+            )
+        fluid = self.fluid(raw.get("fluid", {}), tank)
+        output = self.filled("output", "output", self.section("output", raw.get("output", {})))
+        output.setdefault("probe_rate", 1.0 / time.step)
+        if output["probe_rate"] * time.step > 1.0 + 1e-9:
+            raise self.fail(
+                "output.probe_rate",
+                output["probe_rate"],
+                f"exceeds one sample per step (1 / time.step = {1.0 / time.step:g} Hz)",
+            )
+        lattice = geometry.Lattice.of(tank.size, tank.closed, spacing, solver.re_number_density)
+        probes = self.probes(raw.get("probes", []), lattice)
+        case = Case(
+            path=self.path,
+            name=head["name"],
+            dimension=self.dim,
+            description=head["description"],
+            source=head["source"],
+            tank=tank,
+            fluid=fluid,
+            spacing=spacing,
+            time=time,
+            solver=solver,
+            probes=probes,
+            output=Output(**output),
+        )
+        self.particle_count(case)
+        return case
+
+    def fluid(self, table: Any, tank: Tank) -> Fluid:
+        values = self.filled("fluid", "fluid", self.section("fluid", table))
+        depth, blocks = values.get("depth"), values.get("blocks")
+        if (depth is None) == (blocks is None):
+            raise CaseError(
+                f"{self.label}: [fluid] needs exactly one of fluid.depth (m) or fluid.blocks"
+            )
+        height = tank.size[-1]
+        if depth is not None and depth > height + 1e-9:
+            raise self.fail(
+                "fluid.depth", depth, f"fluid outside the tank (height {_fmt(height)} m)"
+            )
+        lo = [-s / 2 for s in tank.size[:-1]] + [0.0]
+        hi = [s / 2 for s in tank.size[:-1]] + [height]
+        for i, block in enumerate(blocks or ()):
+            for a in range(self.dim):
+                if block.min[a] < lo[a] - 1e-9 or block.max[a] > hi[a] + 1e-9:
+                    raise self.fail(
+                        f"fluid.blocks[{i}]",
+                        {"min": list(block.min), "max": list(block.max)},
+                        f"fluid outside the tank {_box(lo, hi)}",
+                    )
+        return Fluid(
+            depth=depth,
+            blocks=blocks,
+            **{k: values[k] for k in ("density", "viscosity", "gravity")},
+        )
+
+    def probes(self, value: Any, lattice: geometry.Lattice) -> tuple[Probe, ...]:
+        if not isinstance(value, list):
+            raise self.fail("probes", value, "expected an array of tables [[probes]]")
+        out: list[Probe] = []
+        for i, table in enumerate(value):
+            where = f"probes[{i}]"
+            if not isinstance(table, dict):
+                raise self.fail(where, table, "expected a table [[probes]]")
+            if "kind" in table and table["kind"] not in SCHEMA["probes"]["kind"].choices:  # type: ignore[operator]
+                raise self.fail(
+                    f"{where}.kind", table["kind"], "unknown probe kind; this version has: pressure"
+                )
+            self.check_keys(where, table, SCHEMA["probes"])
+            values = {
+                k: self.value(f"{where}.{k}", SCHEMA["probes"][k], v) for k, v in table.items()
+            }
+            values = self.filled(where, "probes", values)
+            name = values["name"]
+            if not _NAME_RE.match(name):
+                raise self.fail(f"{where}.name", name, "use letters, digits, '_', '-' and '.' only")
+            if any(p.name == name for p in out):
+                raise self.fail(f"{where}.name", name, "duplicate probe name")
+            position = values["position"]
+            tol = PROBE_WALL_TOLERANCE * lattice.spacing + 1e-9
+            walls = lattice.walls_near(position, tol)
+            if not walls:
+                raise self.fail(
+                    f"{where}.position",
+                    list(position),
+                    f"probe {name!r} is not on a tank wall (within {tol:.3g} m = "
+                    f"{PROBE_WALL_TOLERANCE} particles.spacing of a wall inside "
+                    f"{_box(lattice.inner_min, lattice.inner_max)})",
+                )
+            inward = walls[0][1]
+            if "normal" in values:
+                normal = values["normal"]
+                norm = math.sqrt(sum(c * c for c in normal))
+                if norm == 0.0:
+                    raise self.fail(f"{where}.normal", list(normal), "must not be zero")
+                normal = tuple(c / norm for c in normal)
+                if sum(a * b for a, b in zip(normal, inward, strict=True)) <= 0.0:
+                    raise self.fail(
+                        f"{where}.normal", list(values["normal"]), "must point into the tank"
+                    )
+            else:
+                if len(walls) > 1 and abs(walls[0][0] - walls[1][0]) < 1e-12:
+                    raise self.fail(
+                        f"{where}.position",
+                        list(position),
+                        f"probe {name!r} is at an edge between walls: give probes[{i}].normal",
+                    )
+                normal = inward
+            radius = values.get("radius", 2.1 * lattice.spacing)
+            out.append(Probe(name, values["kind"], position, normal, radius))
+        return tuple(out)
+
+    def particle_count(self, case: Case) -> None:
+        counts = geometry.count_particles(case)
+        spacing = case.spacing
+        key = "particles.spacing"
+        if counts.fluid < MIN_FLUID_PARTICLES:
+            raise self.fail(
+                key,
+                spacing,
+                f"gives {counts.fluid} fluid particles, at least {MIN_FLUID_PARTICLES} are needed: "
+                "use a smaller spacing",
+            )
+        total = counts.total
+        if total * BYTES_PER_PARTICLE > MAX_MEMORY_BYTES:
+            raise self.fail(
+                key,
+                spacing,
+                f"gives {total:,} particles, about {total * BYTES_PER_PARTICLE / 1024**3:.0f} GiB "
+                f"at {BYTES_PER_PARTICLE} B each (limit {MAX_MEMORY_BYTES / 1024**3:.0f} GiB): "
+                "use a larger spacing",
+            )
+
+
+def _box(lo: list[float] | tuple[float, ...], hi: list[float] | tuple[float, ...]) -> str:
+    return " x ".join(f"[{a:g}, {b:g}]" for a, b in zip(lo, hi, strict=True)) + " m"
+
+
+def _fmt(value: Any) -> str:
+    """A value as it is written in TOML, for messages."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_fmt(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{ " + ", ".join(f"{k} = {_fmt(v)}" for k, v in value.items()) + " }"
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)

@@ -1,0 +1,161 @@
+"""The command line: `rsmps run CASE.toml`, `rsmps info CASE.toml` (also `python -m rsmps`).
+
+Exit codes: 0 success; 2 bad input or solver failure (one line `rsmps: error: ...` on stderr, no
+traceback); 130 interrupted by Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import warnings
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from rsmps._version import __version__
+from rsmps.case import BYTES_PER_PARTICLE, Case, load_case
+from rsmps.errors import RsmpsError
+from rsmps.geometry import build_tank
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="rsmps", description="MPS liquid-sloshing solver (see SPEC §6 for the case file)."
+    )
+    parser.add_argument("--version", action="version", version=f"rsmps {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    run = sub.add_parser("run", help="run a case, writing results.h5 and probes.csv")
+    run.add_argument("case", type=Path, metavar="CASE.toml")
+    run.add_argument(
+        "--out", type=Path, metavar="DIR", help="output directory (default: runs/<case stem>)"
+    )
+    run.add_argument("--spacing", type=float, metavar="L0", help="override particles.spacing, m")
+    run.add_argument("--end", type=float, metavar="T", help="override time.end, s")
+    run.add_argument("--threads", type=int, metavar="N", help="solver threads (default: all)")
+    run.set_defaults(func=_run)
+
+    info = sub.add_parser("info", help="particle counts, n0, lambda, memory, steps; no run")
+    info.add_argument("case", type=Path, metavar="CASE.toml")
+    info.add_argument("--spacing", type=float, metavar="L0", help="override particles.spacing, m")
+    info.set_defaults(func=_info)
+    return parser
+
+
+def _run(args: argparse.Namespace) -> int:
+    from rsmps.run import run
+
+    case = load_case(args.case, spacing=args.spacing, end=args.end)
+    out = args.out if args.out is not None else Path("runs") / args.case.stem
+    result = run(case, out, threads=args.threads)
+    print(
+        f"rsmps: {result.status}: {result.steps} steps in {result.wall_time:.1f} s; "
+        f"results in {result.results}",
+        file=sys.stderr,
+    )
+    return 0
+
+
+def _vec(v: Sequence[float]) -> str:
+    return "(" + ", ".join(f"{x:g}" for x in v) + ")"
+
+
+def _info(args: argparse.Namespace) -> int:
+    case = load_case(args.case, spacing=args.spacing)
+    particles = build_tank(case)
+    lat = particles.lattice
+    counts = particles.counts()
+    l0 = case.spacing
+    roof = "closed" if case.tank.closed else "open"
+    size = " x ".join(f"{s:g}" for s in lat.size)
+    lines = [
+        f"case       {case.name} ({case.dimension}D, {roof} tank {size} m)",
+        f"lattice    l0 = {l0:g} m, {' x '.join(map(str, lat.intervals))} intervals, "
+        f"{lat.dummy_layers} dummy layers",
+        f"particles  {counts.total:,} (fluid {counts.fluid:,}, wall {counts.wall:,}, "
+        f"dummy {counts.dummy:,})",
+        f"memory     about {counts.total * BYTES_PER_PARTICLE / 1024**2:,.0f} MiB "
+        f"(budget {BYTES_PER_PARTICLE} B per particle)",
+        f"time       dt = {case.time.step:g} s, end = {case.time.end:g} s, "
+        f"{case.time.steps:,} steps",
+    ]
+    height = _fluid_height(case)
+    u = math.sqrt(2.0 * case.fluid.gravity * height)
+    lines.append(
+        f"courant    free-fall speed sqrt(2 g h) = {u:.3g} m/s gives u dt / l0 = "
+        f"{u * case.time.step / l0:.3g} (limit {case.solver.courant_max:g})"
+    )
+    for p in case.probes:
+        lines.append(
+            f"probe      {p.name}: {p.kind} at {_vec(p.position)} m, normal {_vec(p.normal)}, "
+            f"radius {p.radius:g} m"
+        )
+    lines.extend(_lattice_constants(case, particles))
+    print("\n".join(lines))
+    return 0
+
+
+def _fluid_height(case: Case) -> float:
+    if case.fluid.depth is not None:
+        return case.fluid.depth
+    return max(b.max[-1] for b in case.fluid.blocks or ())
+
+
+def _lattice_constants(case: Case, particles: Any) -> list[str]:
+    """n0 and lambda read from the core, if the extension is built."""
+    try:
+        from rsmps import _rsmps  # noqa: F401
+    except ImportError:
+        return ["n0, lambda  (the extension is not built: run `make dev`)"]
+    from rsmps.run import create_simulation
+
+    sim = create_simulation(case, particles)
+    l0 = case.spacing
+    s = case.solver
+    return [
+        f"n0         {sim.n0:.6g} (re = {s.re_number_density:g} l0); n0_laplacian "
+        f"{sim.n0_laplacian:.6g} (re = {s.re_laplacian:g} l0)",
+        f"lambda     {sim.lambda_laplacian:.6g} m^2 = {sim.lambda_laplacian / l0**2:.6g} l0^2",
+    ]
+
+
+def _show_warning(
+    message: Warning | str,
+    category: type[Warning],
+    filename: str,
+    lineno: int,
+    file: Any = None,
+    line: str | None = None,
+) -> None:
+    print(f"rsmps: warning: {message}", file=sys.stderr)
+
+
+def _one_line(e: BaseException) -> str:
+    if isinstance(e, OSError) and e.strerror:
+        text = f"{e.filename}: {e.strerror}" if e.filename else e.strerror
+    else:
+        text = str(e)
+    return " ".join(text.split())
+
+
+def _end_progress_line(args: argparse.Namespace) -> None:
+    if args.command == "run" and sys.stderr.isatty():
+        print(file=sys.stderr)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the `rsmps` command; returns the exit code."""
+    args = _parser().parse_args(argv)
+    warnings.showwarning = _show_warning
+    try:
+        return int(args.func(args))
+    except KeyboardInterrupt:
+        _end_progress_line(args)
+        print("rsmps: interrupted", file=sys.stderr)
+        return 130
+    except (RsmpsError, OSError) as e:
+        _end_progress_line(args)
+        print(f"rsmps: error: {_one_line(e)}", file=sys.stderr)
+        return 2

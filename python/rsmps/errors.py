@@ -1,0 +1,23 @@
+"""The exceptions rsmps raises on purpose.
+
+``RsmpsError`` is the root: the CLI turns any of them into one line on stderr and exit code 2.
+Messages are one line naming the file, the dotted key (``fluid.depth``) and the value.
+"""
+
+from __future__ import annotations
+
+
+class RsmpsError(Exception):
+    """Base class of every error rsmps raises for a reason the user can act on."""
+
+
+class CaseError(RsmpsError, ValueError):
+    """The case (file, overrides, command-line options) is invalid; raised before heavy work."""
+
+
+class SolverError(RsmpsError, RuntimeError):
+    """The solver stopped on numerical trouble (NaN, particle escaping, PCG not converging).
+
+    The Rust extension raises its own ``rsmps._rsmps.SolverError`` (a ``RuntimeError``); the run
+    loop re-raises it as this class, so ``except rsmps.RsmpsError`` catches both kinds of failure.
+    """

@@ -1,0 +1,213 @@
+"""Run output: `results.h5` (probe histories, the resolved case, run metadata) and `probes.csv`.
+
+Layout of results.h5 (SPEC §6):
+
+- `/case`: the resolved case as JSON text (attribute `file`: the case file's path).
+- `/probes/<name>/time` (s), `/probes/<name>/value` (Pa), `/probes/<name>/validity` (0..1):
+  resizable float64 datasets, appended as samples arrive. Group attributes: kind, position,
+  normal, radius, units, method.
+- `/run`: attributes version, git_commit, threads, wall_time_s, steps, status ("running", then
+  "completed", "interrupted" or "failed: <message>"); datasets `step`, `time` and
+  `pcg_iterations` with one row per chunk of the run loop (the core reports the PCG iterations
+  of the last step only, see docs/core-api.md), and `pcg_iterations_mean` over the chunk.
+
+Both files are flushed after every appended batch, so they stay readable after a crash, Ctrl-C or
+`kill` up to the last batch.
+"""
+
+from __future__ import annotations
+
+import csv
+import subprocess
+from pathlib import Path
+from types import TracebackType
+from typing import IO, TYPE_CHECKING
+
+import h5py
+import numpy as np
+from numpy.typing import ArrayLike
+
+from rsmps._version import __version__
+
+if TYPE_CHECKING:
+    from rsmps.case import Case
+
+PRESSURE_METHOD = (
+    "Kernel-weighted average (MPS kernel of seed eq. 2 with re = radius) of the pressures of the "
+    "wall and fluid particles within `radius` of the sensor point, computed by the core; "
+    "validity (0..1) says how much fluid the sensor saw."
+)
+"""Description of the pressure probe stored with each probe (the core computes the average)."""
+
+_CHUNK_ROWS = 4096
+
+
+def git_commit(source: Path | None = None) -> str:
+    """`git rev-parse HEAD` of the tree holding `source` (default: this package), or "unknown"."""
+    where = source if source is not None else Path(__file__).resolve().parent
+    try:
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            cwd=where,
+            capture_output=True,
+            text=True,
+            timeout=5,
+            check=True,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return out.stdout.strip() or "unknown"
+
+
+def _appendable(group: h5py.Group, name: str, dtype: type) -> h5py.Dataset:
+    return group.create_dataset(
+        name, shape=(0,), maxshape=(None,), chunks=(_CHUNK_ROWS,), dtype=dtype
+    )
+
+
+def _append(dataset: h5py.Dataset, values: np.ndarray) -> None:
+    n = dataset.shape[0]
+    dataset.resize((n + len(values),))
+    dataset[n:] = values
+
+
+class ResultsWriter:
+    """Writes `results.h5` and `probes.csv` into `out_dir`; use it as a context manager.
+
+    On leaving the `with` block the run status is written ("completed", "interrupted" on
+    KeyboardInterrupt, "failed: <message>" on any other exception) and both files are closed.
+    """
+
+    def __init__(self, out_dir: str | Path, case: Case, *, threads: int | None = None) -> None:
+        self.out_dir = Path(out_dir)
+        self.results_path = self.out_dir / "results.h5"
+        self.csv_path = self.out_dir / "probes.csv"
+        self.case = case
+        self.threads = threads
+        self.steps = 0
+        self.wall_time_s = 0.0
+        self._h5: h5py.File | None = None
+        self._csv_file: IO[str] | None = None
+
+    def __enter__(self) -> ResultsWriter:
+        self.open()
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        if exc_type is None:
+            status = "completed"
+        elif issubclass(exc_type, KeyboardInterrupt):
+            status = "interrupted"
+        else:
+            status = f"failed: {exc}"
+        self.close(status)
+
+    def open(self) -> None:
+        """Create both files, write the case and the probe metadata, set status "running"."""
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+        h5 = h5py.File(self.results_path, "w")
+        self._h5 = h5
+        case_ds = h5.create_dataset("case", data=self.case.to_json(), dtype=h5py.string_dtype())
+        case_ds.attrs["file"] = str(self.case.path)
+        probes = h5.create_group("probes")
+        for p in self.case.probes:
+            g = probes.create_group(p.name)
+            g.attrs["kind"] = p.kind
+            g.attrs["position"] = np.asarray(p.position)
+            g.attrs["normal"] = np.asarray(p.normal)
+            g.attrs["radius"] = p.radius
+            g.attrs["units"] = "Pa"
+            g.attrs["method"] = PRESSURE_METHOD
+            for name in ("time", "value", "validity"):
+                _appendable(g, name, np.float64)
+            g["time"].attrs["units"] = "s"
+            g["value"].attrs["units"] = "Pa"
+            g["validity"].attrs["units"] = "1"
+        run = h5.create_group("run")
+        run.attrs["version"] = __version__
+        run.attrs["git_commit"] = git_commit()
+        run.attrs["threads"] = self.threads if self.threads is not None else 0
+        run.attrs["wall_time_s"] = 0.0
+        run.attrs["steps"] = 0
+        run.attrs["status"] = "running"
+        for name, dtype in (
+            ("step", np.int64),
+            ("time", np.float64),
+            ("pcg_iterations", np.int64),
+            ("pcg_iterations_mean", np.float64),
+        ):
+            _appendable(run, name, dtype)
+        h5.flush()
+
+        self._csv_file = open(self.csv_path, "w", newline="", encoding="utf-8")  # noqa: SIM115
+        self._csv = csv.writer(self._csv_file)
+        self._csv.writerow(["time [s]", *(f"{p.name} [Pa]" for p in self.case.probes)])
+        self._csv_file.flush()
+
+    def append_probes(self, time: ArrayLike, value: ArrayLike, validity: ArrayLike) -> None:
+        """Append K samples: `time` (K,) s, `value` and `validity` (K, M), M = number of probes."""
+        assert self._h5 is not None, "ResultsWriter is not open"
+        t = np.asarray(time, dtype=np.float64).reshape(-1)
+        n_probes = len(self.case.probes)
+        v = np.asarray(value, dtype=np.float64).reshape(len(t), n_probes)
+        q = np.asarray(validity, dtype=np.float64).reshape(len(t), n_probes)
+        if len(t) == 0:
+            return
+        for m, p in enumerate(self.case.probes):
+            g = self._h5["probes"][p.name]
+            _append(g["time"], t)
+            _append(g["value"], v[:, m])
+            _append(g["validity"], q[:, m])
+        assert self._csv_file is not None
+        self._csv.writerows(
+            [repr(float(ti)), *(f"{x:.9g}" for x in row)] for ti, row in zip(t, v, strict=True)
+        )
+
+    def append_run(
+        self, step: int, time: float, pcg_iterations: int, pcg_iterations_mean: float
+    ) -> None:
+        """Append one row of run statistics (end of a chunk of the run loop)."""
+        assert self._h5 is not None, "ResultsWriter is not open"
+        run = self._h5["run"]
+        _append(run["step"], np.array([step], dtype=np.int64))
+        _append(run["time"], np.array([time], dtype=np.float64))
+        _append(run["pcg_iterations"], np.array([pcg_iterations], dtype=np.int64))
+        _append(run["pcg_iterations_mean"], np.array([pcg_iterations_mean], dtype=np.float64))
+
+    def set_threads(self, threads: int) -> None:
+        """Record the number of solver threads."""
+        self.threads = threads
+        if self._h5 is not None:
+            self._h5["run"].attrs["threads"] = threads
+
+    def set_progress(self, steps: int, wall_time_s: float) -> None:
+        """Record the steps done and the wall time so far (s)."""
+        self.steps, self.wall_time_s = steps, wall_time_s
+        if self._h5 is not None:
+            self._h5["run"].attrs["steps"] = steps
+            self._h5["run"].attrs["wall_time_s"] = wall_time_s
+
+    def flush(self) -> None:
+        """Push everything appended so far to disk (both files)."""
+        if self._h5 is not None:
+            self._h5.flush()
+        if self._csv_file is not None:
+            self._csv_file.flush()
+
+    def close(self, status: str) -> None:
+        """Write the final `status` and close both files (safe to call twice)."""
+        if self._h5 is not None:
+            run = self._h5["run"]
+            run.attrs["status"] = status
+            run.attrs["steps"] = self.steps
+            run.attrs["wall_time_s"] = self.wall_time_s
+            self._h5.close()
+            self._h5 = None
+        if self._csv_file is not None:
+            self._csv_file.close()
+            self._csv_file = None

@@ -1,0 +1,78 @@
+//! Developer benchmark of the core alone: the seed tank (0.8 × 0.35 × 0.5 m, closed, 50 % fill)
+//! at spacing `L0` for `STEPS` steps, printing time per phase.
+//! `cargo run --release --example tank_bench -- 0.01 50 multigrid`
+
+use rsmps::{Kind, Params, PreconditionerKind, Simulation, Vector};
+use std::time::Instant;
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let l0: f64 = args.get(1).map_or(0.01, |s| s.parse().unwrap());
+    let steps: usize = args.get(2).map_or(50, |s| s.parse().unwrap());
+    let pc = args.get(3).map_or("multigrid", |s| s.as_str());
+    let (nx, ny, nz) = (
+        (0.8 / l0).round() as i64,
+        (0.35 / l0).round() as i64,
+        (0.5 / l0).round() as i64,
+    );
+    let depth = 0.25;
+    let (mut pos, mut kind) = (Vec::new(), Vec::new());
+    for i in -2..=nx + 2 {
+        for j in -2..=ny + 2 {
+            for k in -2..=nz + 2 {
+                let x =
+                    Vector::<3>::new(-0.4 + i as f64 * l0, -0.175 + j as f64 * l0, k as f64 * l0);
+                let inside = i > 0 && i < nx && j > 0 && j < ny && k > 0 && k < nz;
+                if inside {
+                    if x[2] < depth - 1e-9 {
+                        pos.push(x);
+                        kind.push(Kind::Fluid);
+                    }
+                    continue;
+                }
+                let on = |c: i64, n: i64| c == 0 || c == n;
+                let within = |c: i64, n: i64| (0..=n).contains(&c);
+                let wall = (on(i, nx) && within(j, ny) && within(k, nz))
+                    || (on(j, ny) && within(i, nx) && within(k, nz))
+                    || (on(k, nz) && within(i, nx) && within(j, ny));
+                pos.push(x);
+                kind.push(if wall { Kind::Wall } else { Kind::Dummy });
+            }
+        }
+    }
+    let n = pos.len();
+    let fluid = kind.iter().filter(|k| **k == Kind::Fluid).count();
+    let lo = Vector::<3>::new(-0.4 - 3.0 * l0, -0.175 - 3.0 * l0, -3.0 * l0);
+    let hi = Vector::<3>::new(0.4 + 3.0 * l0, 0.175 + 3.0 * l0, 0.5 + 3.0 * l0);
+    let mut params = Params::new(l0, 5e-4, Vector::<3>::new(0.0, 0.0, -9.81));
+    params.preconditioner = PreconditionerKind::parse(pc).unwrap();
+    let vel = vec![Vector::<3>::zeros(); n];
+    let mut sim = Simulation::new(params, pos, vel, kind, lo, hi).unwrap();
+    println!(
+        "particles {n}, fluid {fluid}, threads {}",
+        rayon::current_num_threads()
+    );
+    let t0 = Instant::now();
+    for s in 0..steps {
+        let st = *sim.step().unwrap();
+        if s % 10 == 0 || s + 1 == steps {
+            println!(
+                "step {s}: pcg {} it, unknowns {}, {:.4} s",
+                st.pcg_iterations,
+                st.unknowns,
+                st.seconds.total()
+            );
+        }
+    }
+    let wall = t0.elapsed().as_secs_f64();
+    let st = sim.stats();
+    println!(
+        "{:.4} s/step, {:.3e} particle-steps/s, {:.1} PCG it/step",
+        wall / steps as f64,
+        n as f64 * steps as f64 / wall,
+        st.pcg_iterations as f64 / steps as f64
+    );
+    for (name, s) in st.seconds.named() {
+        println!("  {name:<13} {:.4} s/step", s / steps as f64);
+    }
+}

@@ -1,0 +1,65 @@
+"""Shared helpers: write small case files into a test's tmp dir."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+CASES = sorted((ROOT / "cases").glob("*.toml"))
+
+CASE_2D = """
+[case]
+name = "box 2d"
+dimension = 2
+
+[tank]
+size = [0.4, 0.3]
+closed = true
+
+[fluid]
+depth = 0.1
+
+[particles]
+spacing = 0.01
+
+[time]
+end = 0.5
+
+[[probes]]
+name = "P1"
+kind = "pressure"
+position = [-0.2, 0.05]
+"""
+
+CASE_3D = """
+[case]
+name = "box 3d"
+dimension = 3
+
+[tank]
+size = [0.2, 0.1, 0.15]
+
+[fluid]
+depth = 0.05
+
+[particles]
+spacing = 0.01
+
+[time]
+end = 0.1
+"""
+
+
+@pytest.fixture
+def write_case(tmp_path: Path) -> Callable[..., Path]:
+    """`write_case(text, name="case.toml")` writes a case file and returns its path."""
+
+    def write(text: str, name: str = "case.toml") -> Path:
+        path = tmp_path / name
+        path.write_text(text, encoding="utf-8")
+        return path
+
+    return write

@@ -1,0 +1,297 @@
+"""Case files: loading, defaults, and one clear error per kind of mistake (SPEC §6, §8)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+from conftest import CASE_2D, CASE_3D, CASES
+from rsmps import CaseError, RsmpsError
+from rsmps.case import SCHEMA, load_case, schema_rows
+
+
+def replace(text: str, old: str, new: str) -> str:
+    assert old in text, old
+    return text.replace(old, new, 1)
+
+
+def test_valid_case_loads_with_defaults(write_case):
+    case = load_case(write_case(CASE_2D))
+    assert case.name == "box 2d"
+    assert case.dimension == 2
+    assert case.tank.size == (0.4, 0.3) and case.tank.closed
+    assert case.fluid.depth == 0.1 and case.fluid.blocks is None
+    assert (case.fluid.density, case.fluid.viscosity, case.fluid.gravity) == (1000.0, 1.01e-6, 9.81)
+    assert case.time.step == 5e-4 and case.time.end == 0.5 and case.time.steps == 1000
+    for name, key in SCHEMA["solver"].items():
+        assert getattr(case.solver, name) == key.default
+    (probe,) = case.probes
+    assert probe.normal == (1.0, 0.0)  # inward normal of the left wall
+    assert probe.radius == pytest.approx(2.1 * 0.01)
+    assert case.output.probe_rate == pytest.approx(1 / 5e-4)
+    assert case.output.snapshot_interval == 0.0
+
+
+def test_name_defaults_to_file_stem(write_case):
+    case = load_case(write_case(replace(CASE_3D, 'name = "box 3d"\n', ""), name="my_tank.toml"))
+    assert case.name == "my_tank"
+
+
+def test_case_error_is_a_value_error_and_an_rsmps_error():
+    assert issubclass(CaseError, ValueError) and issubclass(CaseError, RsmpsError)
+
+
+def test_unknown_key_is_named_with_the_allowed_keys(write_case):
+    path = write_case(replace(CASE_2D, "depth = 0.1", "dept = 0.1"))
+    with pytest.raises(CaseError) as e:
+        load_case(path)
+    msg = str(e.value)
+    assert str(path) in msg and "fluid.dept" in msg and "depth" in msg and "\n" not in msg
+
+
+def test_unknown_section_is_named(write_case):
+    with pytest.raises(CaseError, match=r"unknown section \[motion\]"):
+        load_case(write_case(CASE_2D + "\n[motion]\nsway = 1.0\n"))
+
+
+def test_unknown_probe_key_is_named_with_its_index(write_case):
+    with pytest.raises(CaseError, match=r"probes\[0\]\.colour"):
+        load_case(write_case(CASE_2D + 'colour = "red"\n'))
+
+
+def test_unknown_block_key_is_named(write_case):
+    text = replace(
+        CASE_2D, "depth = 0.1", "blocks = [{ min = [-0.2, 0.0], max = [0, 0.1], z = 1 }]"
+    )
+    with pytest.raises(CaseError, match=r"fluid\.blocks\[0\]\.z"):
+        load_case(write_case(text))
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "key", "expected"),
+    [
+        ("spacing = 0.01", 'spacing = "0.01"', "particles.spacing", "expected a number"),
+        ("[fluid]\n", "[fluid]\ndensity = true\n", "fluid.density", "expected a number"),
+        ("dimension = 2", "dimension = 2.0", "case.dimension", "expected 2 or 3"),
+        ("closed = true", "closed = 1", "tank.closed", "expected true or false"),
+        ("size = [0.4, 0.3]", "size = [0.4, 0.3, 0.2]", "tank.size", "expected a list of 2"),
+        ("size = [0.4, 0.3]", 'size = [0.4, "x"]', "tank.size[1]", "expected a number"),
+        ('name = "P1"', "name = 1", "probes[0].name", "expected a string"),
+        ("end = 0.5", "end = nan", "time.end", "finite"),
+    ],
+)
+def test_wrong_type_names_key_value_and_type(write_case, old, new, key, expected):
+    with pytest.raises(CaseError) as e:
+        load_case(write_case(replace(CASE_2D, old, new)))
+    msg = str(e.value)
+    assert f"{key} = " in msg and expected in msg, msg
+
+
+@pytest.mark.parametrize(
+    ("extra", "key"),
+    [
+        ("[particles]\nspacing = -0.01", "particles.spacing"),
+        ("[time]\nstep = 0.0\nend = 0.5", "time.step"),
+        ("[time]\nend = -1.0", "time.end"),
+        ("[time]\nstep = 1.0\nend = 0.5", "time.step"),
+        ("[solver]\nsurface_n_low = 0.0", "solver.surface_n_low"),
+        ("[solver]\nsurface_n_high = 1.2", "solver.surface_n_high"),
+        ("[solver]\nsurface_n_low = 0.97\nsurface_n_high = 0.9", "solver.surface_n_low"),
+        ("[solver]\npcg_tolerance = 0.0", "solver.pcg_tolerance"),
+        ("[solver]\npcg_max_iterations = 0", "solver.pcg_max_iterations"),
+        ('[solver]\npreconditioner = "ilu"', "solver.preconditioner"),
+        ("[solver]\ncollision_distance = 1.5", "solver.collision_distance"),
+        ("[solver]\nre_laplacian = 0.9", "solver.re_laplacian"),
+        ("[fluid]\ndepth = 0.1\nviscosity = -1e-6", "fluid.viscosity"),
+        ("[output]\nprobe_rate = 4000.0", "output.probe_rate"),
+        ("[tank]\nsize = [0.4, -0.3]", "tank.size[1]"),
+    ],
+)
+def test_out_of_range_names_the_key(write_case, extra, key):
+    # Replace the section the extra text redefines, keeping the rest of the case.
+    section = extra.split("\n", 1)[0]
+    lines, out, skip = CASE_2D.splitlines(), [], False
+    for line in lines:
+        if line.startswith("["):
+            skip = line == section
+        if not skip:
+            out.append(line)
+    with pytest.raises(CaseError) as e:
+        load_case(write_case("\n".join(out) + "\n" + extra + "\n"))
+    assert f"{key} = " in str(e.value), str(e.value)
+
+
+def test_missing_required_key_is_named(write_case):
+    with pytest.raises(CaseError, match=r"particles\.spacing is required"):
+        load_case(write_case(replace(CASE_2D, "spacing = 0.01", "")))
+
+
+def test_invalid_toml_is_a_case_error(write_case):
+    with pytest.raises(CaseError, match="invalid TOML"):
+        load_case(write_case(CASE_2D + "\nthis is not toml\n"))
+
+
+def test_probe_off_the_wall_is_rejected(write_case):
+    with pytest.raises(CaseError) as e:
+        load_case(write_case(replace(CASE_2D, "[-0.2, 0.05]", "[-0.1, 0.05]")))
+    assert "probes[0].position" in str(e.value) and "not on a tank wall" in str(e.value)
+
+
+def test_probe_outside_the_tank_is_rejected(write_case):
+    with pytest.raises(CaseError, match="not on a tank wall"):
+        load_case(write_case(replace(CASE_2D, "[-0.2, 0.05]", "[-0.2, 0.5]")))
+
+
+def test_probe_within_half_a_spacing_of_the_wall_is_accepted(write_case):
+    case = load_case(write_case(replace(CASE_2D, "[-0.2, 0.05]", "[-0.196, 0.05]")))
+    assert case.probes[0].position == (-0.196, 0.05)  # not snapped
+
+
+def test_probe_on_the_roof_of_a_closed_tank_faces_down(write_case):
+    case = load_case(write_case(replace(CASE_2D, "[-0.2, 0.05]", "[0.0, 0.3]")))
+    assert case.probes[0].normal == (0.0, -1.0)
+
+
+def test_probe_on_the_missing_roof_of_an_open_tank_is_rejected(write_case):
+    text = replace(
+        replace(CASE_2D, "[-0.2, 0.05]", "[0.0, 0.3]"), "closed = true", "closed = false"
+    )
+    with pytest.raises(CaseError, match="not on a tank wall"):
+        load_case(write_case(text))
+
+
+def test_probe_kind_must_be_pressure(write_case):
+    with pytest.raises(CaseError) as e:
+        load_case(write_case(replace(CASE_2D, 'kind = "pressure"', 'kind = "elevation"')))
+    assert "probes[0].kind" in str(e.value) and "pressure" in str(e.value)
+
+
+def test_probe_normal_is_normalised_and_must_point_inwards(write_case):
+    case = load_case(write_case(CASE_2D + "normal = [2.0, 0.0]\n"))
+    assert case.probes[0].normal == (1.0, 0.0)
+    with pytest.raises(CaseError, match=r"probes\[0\]\.normal.*into the tank"):
+        load_case(write_case(CASE_2D + "normal = [-1.0, 0.0]\n"))
+
+
+def test_probe_in_a_corner_needs_a_normal(write_case):
+    corner = replace(CASE_2D, "[-0.2, 0.05]", "[-0.2, 0.0]")
+    with pytest.raises(CaseError, match="give probes"):
+        load_case(write_case(corner))
+    case = load_case(write_case(corner + "normal = [1.0, 1.0]\n"))
+    assert case.probes[0].normal == pytest.approx((math.sqrt(0.5), math.sqrt(0.5)))
+
+
+def test_duplicate_probe_names_are_rejected(write_case):
+    second = '\n[[probes]]\nname = "P1"\nkind = "pressure"\nposition = [0.2, 0.05]\n'
+    with pytest.raises(CaseError, match="duplicate probe name"):
+        load_case(write_case(CASE_2D + second))
+
+
+def test_fluid_deeper_than_the_tank_is_rejected(write_case):
+    with pytest.raises(CaseError, match=r"fluid\.depth = 0\.5.*outside the tank"):
+        load_case(write_case(replace(CASE_2D, "depth = 0.1", "depth = 0.5")))
+
+
+def test_fluid_block_outside_the_tank_is_rejected(write_case):
+    text = replace(CASE_2D, "depth = 0.1", "blocks = [{ min = [-0.3, 0.0], max = [0.0, 0.1] }]")
+    with pytest.raises(CaseError, match=r"fluid\.blocks\[0\].*outside the tank"):
+        load_case(write_case(text))
+
+
+def test_fluid_needs_depth_xor_blocks(write_case):
+    both = replace(
+        CASE_2D, "depth = 0.1", "depth = 0.1\nblocks = [{ min = [0, 0], max = [0.1, 0.1] }]"
+    )
+    with pytest.raises(CaseError, match="exactly one of"):
+        load_case(write_case(both))
+    with pytest.raises(CaseError, match="exactly one of"):
+        load_case(write_case(replace(CASE_2D, "depth = 0.1", "")))
+
+
+def test_too_few_particles_names_the_spacing(write_case):
+    with pytest.raises(CaseError, match=r"particles\.spacing = 0\.1\b.*fluid particles"):
+        load_case(write_case(CASE_2D), spacing=0.1)
+
+
+def test_too_many_particles_names_the_spacing(write_case):
+    with pytest.raises(CaseError, match=r"particles\.spacing = 0\.0002.*GiB"):
+        load_case(write_case(CASE_3D), spacing=0.0002)
+
+
+def test_short_overrides_replace_keys_and_move_derived_defaults(write_case):
+    case = load_case(write_case(CASE_2D), spacing=0.005, end=1.0, step=None)
+    assert case.spacing == 0.005 and case.time.end == 1.0 and case.time.step == 5e-4
+    assert case.probes[0].radius == pytest.approx(2.1 * 0.005)
+
+
+def test_dotted_overrides_are_validated_like_the_file(write_case):
+    path = write_case(CASE_2D)
+    case = load_case(path, set={"time.end": 2.0, "solver.preconditioner": "jacobi"})
+    assert case.time.end == 2.0 and case.solver.preconditioner == "jacobi"
+    with pytest.raises(CaseError, match=r"time\.end = \"x\" \(from override\): expected a number"):
+        load_case(path, set={"time.end": "x"})
+    with pytest.raises(CaseError, match="cannot override 'time.ending'"):
+        load_case(path, set={"time.ending": 1.0})
+    with pytest.raises(CaseError, match="unknown override 'spacin'"):
+        load_case(path, spacin=0.01)
+
+
+def test_to_json_holds_every_resolved_key(write_case):
+    case = load_case(write_case(CASE_2D))
+    data = json.loads(case.to_json())
+    for section, keys in SCHEMA.items():
+        if section == "probes":
+            assert set(data["probes"][0]) == set(keys)
+            continue
+        missing = set(keys) - set(data[section]) - {"blocks"}
+        assert not missing, (section, missing)
+    assert data["solver"]["re_laplacian"] == 2.1
+    assert data["output"]["probe_rate"] == pytest.approx(2000.0)
+
+
+def test_resolved_case_written_back_loads_to_the_same_case(write_case):
+    case = load_case(write_case(CASE_2D))
+    toml = _to_toml(case.to_dict())
+    again = load_case(write_case(toml, name="again.toml"))
+    assert again.to_dict() == case.to_dict()
+
+
+def test_every_key_in_the_schema_table_has_a_meaning():
+    rows = schema_rows()
+    assert len(rows) == sum(len(k) for k in SCHEMA.values())
+    assert all(meaning for *_, meaning in rows)
+
+
+@pytest.mark.parametrize("path", CASES, ids=[p.name for p in CASES])
+def test_every_case_file_loads(path: Path):
+    case = load_case(path)
+    assert case.probes, "every shipped case has at least one probe"
+    assert case.source and case.description
+
+
+def _to_toml(data: dict) -> str:
+    """A minimal TOML writer for the shapes of `Case.to_dict()`."""
+
+    def value(v: object) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return json.dumps(v)
+        if isinstance(v, list):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        if isinstance(v, dict):
+            return "{ " + ", ".join(f"{k} = {value(x)}" for k, x in v.items()) + " }"
+        return repr(v)
+
+    out = []
+    for section, table in data.items():
+        if section == "probes":
+            for probe in table:
+                out.append("[[probes]]")
+                out += [f"{k} = {value(v)}" for k, v in probe.items()]
+            continue
+        out.append(f"[{section}]")
+        out += [f"{k} = {value(v)}" for k, v in table.items()]
+    return "\n".join(out) + "\n"

@@ -1,0 +1,91 @@
+"""results.h5 and probes.csv: layout, appending, and the status after success or failure."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+import pytest
+from conftest import CASE_2D, ROOT
+from rsmps.case import load_case
+from rsmps.output import ResultsWriter
+
+TWO_PROBES = CASE_2D + '\n[[probes]]\nname = "P2"\nkind = "pressure"\nposition = [0.2, 0.05]\n'
+
+
+def test_samples_are_appended_to_h5_and_csv(write_case, tmp_path):
+    case = load_case(write_case(TWO_PROBES))
+    out = tmp_path / "run"
+    with ResultsWriter(out, case, threads=3) as w:
+        w.append_probes([0.1, 0.2], [[1.0, 2.0], [3.0, 4.0]], [[1.0, 0.5], [1.0, 1.0]])
+        w.append_run(200, 0.1, 12, 11.5)
+        w.flush()
+        w.append_probes([0.3], [[5.0, 6.0]], [[1.0, 1.0]])
+        w.append_run(400, 0.2, 13, 12.5)
+        w.set_progress(400, 1.5)
+    with h5py.File(out / "results.h5", "r") as f:
+        assert json.loads(f["case"][()])["case"]["name"] == "box 2d"
+        p2 = f["probes/P2"]
+        np.testing.assert_array_equal(p2["time"][()], [0.1, 0.2, 0.3])
+        np.testing.assert_array_equal(p2["value"][()], [2.0, 4.0, 6.0])
+        np.testing.assert_array_equal(p2["validity"][()], [0.5, 1.0, 1.0])
+        assert p2.attrs["units"] == "Pa" and p2.attrs["kind"] == "pressure"
+        np.testing.assert_array_equal(p2.attrs["normal"], [-1.0, 0.0])
+        assert p2.attrs["radius"] == pytest.approx(0.021) and p2.attrs["method"]
+        run = f["run"]
+        assert run.attrs["status"] == "completed" and run.attrs["steps"] == 400
+        assert run.attrs["threads"] == 3 and run.attrs["wall_time_s"] == 1.5
+        assert run.attrs["version"] and run.attrs["git_commit"]
+        np.testing.assert_array_equal(run["pcg_iterations"][()], [12, 13])
+    with open(out / "probes.csv", newline="") as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0] == ["time [s]", "P1 [Pa]", "P2 [Pa]"]
+    assert [float(x) for x in rows[3]] == [0.3, 5.0, 6.0]
+
+
+def test_files_stay_readable_after_the_writer_dies(write_case, tmp_path):
+    """A process killed between batches (no close, no status) leaves both files readable."""
+    path = write_case(CASE_2D)
+    child = f"""
+import os
+from rsmps.case import load_case
+from rsmps.output import ResultsWriter
+w = ResultsWriter({str(tmp_path / "run")!r}, load_case({str(path)!r}))
+w.open()
+w.append_probes([0.1, 0.2], [[7.0], [8.0]], [[1.0], [1.0]])
+w.flush()
+w.append_probes([0.3], [[9.0]], [[1.0]])  # never flushed
+os._exit(1)
+"""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([env.get("PYTHONPATH", ""), str(ROOT / "python")])
+    r = subprocess.run([sys.executable, "-c", child], env=env, capture_output=True, text=True)
+    assert r.returncode == 1, r.stderr
+    with h5py.File(tmp_path / "run" / "results.h5", "r") as f:
+        assert f["run"].attrs["status"] == "running"
+        assert f["probes/P1/value"][:2].tolist() == [7.0, 8.0]
+    rows = (tmp_path / "run" / "probes.csv").read_text().splitlines()
+    assert rows[:3] == ["time [s],P1 [Pa]", "0.1,7", "0.2,8"]
+
+
+@pytest.mark.parametrize(
+    ("error", "status"),
+    [
+        (RuntimeError("PCG did not converge"), "failed: PCG did not converge"),
+        (KeyboardInterrupt(), "interrupted"),
+    ],
+)
+def test_status_records_failure_and_interruption(write_case, tmp_path, error, status):
+    case = load_case(write_case(CASE_2D))
+    with pytest.raises(type(error)), ResultsWriter(tmp_path, case) as w:
+        w.append_probes([0.1], [[7.0]], [[1.0]])
+        w.flush()
+        raise error
+    with h5py.File(tmp_path / "results.h5", "r") as f:
+        assert f["run"].attrs["status"] == status
+        assert f["probes/P1/value"][()].tolist() == [7.0]
