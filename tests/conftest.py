@@ -63,3 +63,35 @@ def write_case(tmp_path: Path) -> Callable[..., Path]:
         return path
 
     return write
+
+
+DATA_ENV = "RSMPS_DATA"
+"""Environment variable pointing at the reference data (default: ../shared/data beside the repo)."""
+
+
+def data_dir(sub: str) -> Path:
+    """The reference-data folder `sub`, or skip the test with the reason."""
+    import os
+
+    root = Path(os.environ.get(DATA_ENV, ROOT.parent / "shared" / "data"))
+    path = root / sub
+    if not path.is_dir():
+        pytest.skip(f"reference data {path} not found (set {DATA_ENV} to the data folder)")
+    return path
+
+
+def save_plot(path: Path, draw: Callable[..., None]) -> None:
+    """Draws with matplotlib into `path` when matplotlib is installed (plots are optional)."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return
+    fig, ax = plt.subplots(figsize=(6, 4))
+    draw(ax)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    print(f"plot: {path}")
