@@ -13,9 +13,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT, data_dir, save_plot
-
 import rsmps
+from conftest import ROOT, data_dir, save_plot
 from rsmps.geometry import build_tank
 from rsmps.run import create_simulation
 
