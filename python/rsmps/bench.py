@@ -349,7 +349,8 @@ def format_block(r: dict[str, Any], machine: dict[str, Any]) -> str:
         f"{c['preconditioner']} PCG to {c['pcg_tolerance']:g})",
         f"  particles    {p['total']:,} (fluid {p['fluid']:,}, wall {p['wall']:,}, "
         f"dummy {p['dummy']:,})",
-        f"  steps        {r['steps']:,} measured, after {r['warmup_steps']} warm-up steps "
+        f"  steps        {r['steps']:,} measured, after {r['warmup_steps']} warm-up step"
+        f"{'' if r['warmup_steps'] == 1 else 's'} "
         f"({r['simulated_time_s']:g} s simulated)",
         f"  wall         {r['wall_seconds']:.3f} s "
         f"({r['wall_seconds_per_simulated_second']:.4g} wall s per simulated s)",
