@@ -6,6 +6,11 @@
 //! gradients, and the semi-implicit time step. 2D and 3D share one code path through
 //! `const D: usize`. See `ARCHITECTURE.md` at the repository root for the map.
 
+// `!(x > 0.0)` is how this crate says "not a positive number, NaN included": keep it.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+// Loops over the `D` axes index several arrays at once; indices read clearer than zips.
+#![allow(clippy::needless_range_loop)]
+
 pub mod collision;
 pub mod config;
 pub mod error;

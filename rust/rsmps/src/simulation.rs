@@ -308,15 +308,17 @@ impl<const D: usize> Simulation<D> {
     pub fn advance_to(
         &mut self,
         t: f64,
-        mut interrupted: impl FnMut() -> bool,
+        mut interrupted: impl FnMut() -> bool + Send,
     ) -> Result<(), Error> {
-        while self.time() < t - 0.5 * self.params.time_step {
-            self.step()?;
-            if interrupted() {
-                break;
+        rayon::scope(|_| {
+            while self.time() < t - 0.5 * self.params.time_step {
+                self.step_in_pool()?;
+                if interrupted() {
+                    break;
+                }
             }
-        }
-        Ok(())
+            Ok(())
+        })
     }
 
     pub(crate) fn setup_preconditioner(&mut self) {

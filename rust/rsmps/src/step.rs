@@ -127,6 +127,13 @@ impl<const D: usize> Simulation<D> {
 
     /// Advances one time step `Δt`.
     pub fn step(&mut self) -> Result<&StepStats, Error> {
+        // Run on a pool thread, so that the many short parallel loops of a step fork from inside
+        // the pool instead of each being injected from outside (which costs a thread hand-off).
+        rayon::scope(|_| self.step_in_pool())?;
+        Ok(&self.last)
+    }
+
+    pub(crate) fn step_in_pool(&mut self) -> Result<(), Error> {
         let mut clock = Instant::now();
         let mut sec = PhaseTimes::default();
         let prm = self.params.clone();
@@ -326,7 +333,7 @@ impl<const D: usize> Simulation<D> {
         self.stats.steps += 1;
         self.stats.pcg_iterations += info.iterations as u64;
         self.stats.seconds.add(&sec);
-        Ok(&self.last)
+        Ok(())
     }
 
     /// Stops the run on a non-finite value, an escaped particle or a Courant number beyond the
