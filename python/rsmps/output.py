@@ -33,9 +33,10 @@ if TYPE_CHECKING:
     from rsmps.case import Case
 
 PRESSURE_METHOD = (
-    "Kernel-weighted average (MPS kernel of seed eq. 2 with re = radius) of the pressures of the "
-    "wall and fluid particles within `radius` of the sensor point, computed by the core; "
-    "validity (0..1) says how much fluid the sensor saw."
+    "p = sum W(r_j) p_j / sum W(r_j) over the fluid and wall particles j within `radius` of the "
+    "sensor point, W the MPS kernel of seed eq. (2) with re = radius; raw, unfiltered. "
+    "validity = sum over fluid particles of W / the same sum over the lattice nodes at least one "
+    "spacing inside the wall: about 1 when wetted (above 1 when compressed), 0 when dry."
 )
 """Description of the pressure probe stored with each probe (the core computes the average)."""
 
