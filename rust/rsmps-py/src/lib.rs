@@ -365,17 +365,17 @@ impl Simulation {
 
     #[getter]
     fn positions<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        with_sim!(self, s, D => array2::<D>(py, s.positions()))
+        with_sim!(self, s, D => array2::<D>(py, &s.positions()))
     }
 
     #[getter]
     fn velocities<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        with_sim!(self, s, D => array2::<D>(py, s.velocities()))
+        with_sim!(self, s, D => array2::<D>(py, &s.velocities()))
     }
 
     #[getter]
     fn pressures<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        with_sim!(self, s, _D => s.pressure().to_vec().into_pyarray(py))
+        with_sim!(self, s, _D => s.pressure().into_pyarray(py))
     }
 
     #[getter]
@@ -385,12 +385,12 @@ impl Simulation {
 
     #[getter]
     fn free_surface<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<bool>> {
-        with_sim!(self, s, _D => s.free_surface().to_vec().into_pyarray(py))
+        with_sim!(self, s, _D => s.free_surface().into_pyarray(py))
     }
 
     #[getter]
     fn number_density<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        with_sim!(self, s, _D => s.number_density().to_vec().into_pyarray(py))
+        with_sim!(self, s, _D => s.number_density().into_pyarray(py))
     }
 
     /// What the last step did: PCG iterations and residual, unknowns, surface and enclosed

@@ -102,6 +102,11 @@ impl<const D: usize> CellGrid<D> {
         Ok(())
     }
 
+    /// Particle indices in cell order (within a cell, by index), as of the last build.
+    pub fn cell_order(&self) -> &[u32] {
+        &self.sorted
+    }
+
     /// Calls `f(j)` for every particle `j` in the cells within `reach` cells of the cell of `x`
     /// (in cell order, then particle order: deterministic). `x` must be inside the grid.
     #[inline]

@@ -45,6 +45,9 @@ pub struct Simulation<const D: usize> {
     /// For each dummy particle the wall particle whose pressure it carries (`u32::MAX` for
     /// fluid and wall particles, and for a dummy with no wall particle near it).
     pub(crate) wall_of: Vec<u32>,
+    /// Internal index → index in the caller's arrays: particles are kept sorted by cell (for
+    /// cache locality) and every accessor returns the caller's order.
+    pub(crate) order: Vec<u32>,
     pub(crate) domain_min: Vector<D>,
     pub(crate) domain_max: Vector<D>,
     pub(crate) constants: Constants,
@@ -166,6 +169,7 @@ impl<const D: usize> Simulation<D> {
             number_density: vec![0.0; n],
             surface: vec![false; n],
             wall_of,
+            order: (0..n as u32).collect(),
             domain_min,
             domain_max,
             constants,
@@ -183,6 +187,7 @@ impl<const D: usize> Simulation<D> {
             stats: RunStats::default(),
             positions,
         };
+        sim.reorder();
         sim.update_surface();
         Ok(sim)
     }
@@ -212,29 +217,67 @@ impl<const D: usize> Simulation<D> {
         self.positions.is_empty()
     }
 
-    pub fn positions(&self) -> &[Vector<D>] {
-        &self.positions
+    /// Positions, m, in the order the particles were given.
+    pub fn positions(&self) -> Vec<Vector<D>> {
+        self.in_caller_order(&self.positions)
     }
 
-    pub fn velocities(&self) -> &[Vector<D>] {
-        &self.velocities
+    pub fn velocities(&self) -> Vec<Vector<D>> {
+        self.in_caller_order(&self.velocities)
     }
 
-    pub fn kind(&self) -> &[Kind] {
-        &self.kind
+    pub fn kind(&self) -> Vec<Kind> {
+        self.in_caller_order(&self.kind)
     }
 
-    /// Pressure, Pa (0 for dummies and surface particles).
-    pub fn pressure(&self) -> &[f64] {
-        &self.pressure
+    /// Pressure, Pa (0 for surface particles; a dummy carries its wall particle's).
+    pub fn pressure(&self) -> Vec<f64> {
+        self.in_caller_order(&self.pressure)
     }
 
-    pub fn number_density(&self) -> &[f64] {
-        &self.number_density
+    pub fn number_density(&self) -> Vec<f64> {
+        self.in_caller_order(&self.number_density)
     }
 
-    pub fn free_surface(&self) -> &[bool] {
-        &self.surface
+    pub fn free_surface(&self) -> Vec<bool> {
+        self.in_caller_order(&self.surface)
+    }
+
+    fn in_caller_order<T: Copy>(&self, internal: &[T]) -> Vec<T> {
+        let mut out = internal.to_vec();
+        for (i, &o) in self.order.iter().enumerate() {
+            out[o as usize] = internal[i];
+        }
+        out
+    }
+
+    /// Sorts the particles by cell of the grid (for locality of every neighbour loop). Leaves
+    /// the order alone if a particle is outside the grid (the next step reports it).
+    pub(crate) fn reorder(&mut self) {
+        if self.grid.build(&self.positions).is_err() {
+            return;
+        }
+        let perm = self.grid.cell_order().to_vec();
+        let mut inverse = vec![0u32; perm.len()];
+        for (new, &old) in perm.iter().enumerate() {
+            inverse[old as usize] = new as u32;
+        }
+        fn permute<T: Copy>(v: &mut Vec<T>, perm: &[u32]) {
+            *v = perm.iter().map(|&o| v[o as usize]).collect();
+        }
+        permute(&mut self.positions, &perm);
+        permute(&mut self.velocities, &perm);
+        permute(&mut self.kind, &perm);
+        permute(&mut self.pressure, &perm);
+        permute(&mut self.number_density, &perm);
+        permute(&mut self.surface, &perm);
+        permute(&mut self.order, &perm);
+        permute(&mut self.wall_of, &perm);
+        for w in &mut self.wall_of {
+            if *w != u32::MAX {
+                *w = inverse[*w as usize];
+            }
+        }
     }
 
     pub fn last_step(&self) -> &StepStats {

@@ -13,6 +13,9 @@ use crate::Vector;
 use rayon::prelude::*;
 use std::time::Instant;
 
+/// Steps between two re-sorts of the particles by cell.
+pub const REORDER_INTERVAL: u64 = 50;
+
 /// Wall-clock seconds spent in each phase.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct PhaseTimes {
@@ -140,7 +143,11 @@ impl<const D: usize> Simulation<D> {
         let (l0, dt) = (prm.spacing, prm.time_step);
         let c = self.constants;
 
-        // 1. Neighbour lists at r^n.
+        // 1. Neighbour lists at r^n (every REORDER_INTERVAL steps the particles are first
+        //    re-sorted by cell).
+        if self.step_count.is_multiple_of(REORDER_INTERVAL) {
+            self.reorder();
+        }
         let radius = prm.max_radius();
         if let Err(i) = self.grid.build(&self.positions) {
             return Err(self.solver_error(format!(
