@@ -19,6 +19,7 @@ pub mod grid;
 pub mod kernel;
 pub mod lattice;
 pub mod linalg;
+pub mod motion;
 pub mod neighbors;
 pub mod operators;
 pub mod parallel;

@@ -1,4 +1,4 @@
-//! Wall pressure sensors sampled at a fixed rate.
+//! Probes sampled at a fixed rate: wall pressure sensors, wave gauges and wall forces.
 //!
 //! A sensor is a point on a wall with its inward normal and a sensing radius `rs`. Its sample is
 //! the kernel-weighted mean of the pressures of the fluid and wall particles within `rs`:
@@ -6,6 +6,15 @@
 //! filtering. Its validity is how much fluid it saw: `Σ_fluid W / Σ_ref W`, where the reference
 //! sums the same weight over the lattice nodes at least one spacing inside the wall, i.e. a
 //! fully wetted sensor reads about 1 and a dry one 0.
+//!
+//! A wave gauge is a vertical line at `x` (2D) or `(x, y)` (3D). Along it, the fluid fraction
+//! `φ(z) = Σ_fluid w(|x_j − p(z)|) / w_full` uses the smooth Wendland C² weight `w` of support
+//! `2 · radius` (`w_full`: the same sum over a full lattice); the elevation is the first height
+//! above the tank floor where `φ` drops below 1/2, interpolated between samples `l0/4` apart. For
+//! a flat lattice surface it lies half a spacing above the top particles.
+//!
+//! A wall-force probe sums `p_w l0^(D−1)` over the wall particles of one wall plane: the pressure
+//! force pushing that wall outwards, N in 3D, N per metre of breadth in 2D.
 
 use crate::grid::CellGrid;
 use crate::kernel::weight;
@@ -80,10 +89,123 @@ impl<const D: usize> PressureProbe<D> {
     }
 }
 
+/// Wendland C² weight of support `2h` in D dimensions, up to a constant.
+#[inline]
+fn wendland(r: f64, h: f64) -> f64 {
+    let q = r / h;
+    if q < 2.0 {
+        let a = 1.0 - 0.5 * q;
+        a * a * a * a * (2.0 * q + 1.0)
+    } else {
+        0.0
+    }
+}
+
+/// A wave gauge (see the module docs).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ElevationProbe<const D: usize> {
+    /// A point on the line at the height of the tank floor, m.
+    pub base: Vector<D>,
+    /// Weight length `h`, m.
+    pub radius: f64,
+    /// Top of the scanned line, m.
+    pub top: f64,
+    pub l0: f64,
+    full: f64,
+}
+
+impl<const D: usize> ElevationProbe<D> {
+    pub fn new(base: Vector<D>, radius: f64, top: f64, l0: f64) -> Self {
+        let m = (2.0 * radius / l0).ceil() as i64 + 1;
+        let mut full = 0.0;
+        for_each_offset::<D>(m, |k| {
+            let off = Vector::<D>::from_fn(|d, _| k[d] as f64 * l0);
+            full += wendland(off.norm(), radius);
+        });
+        ElevationProbe {
+            base,
+            radius,
+            top,
+            l0,
+            full,
+        }
+    }
+
+    fn fraction(&self, grid: &CellGrid<D>, positions: &[Vector<D>], kind: &[Kind], z: f64) -> f64 {
+        let mut p = self.base;
+        p[D - 1] = z;
+        let reach = (2.0 * self.radius / grid.cell_size()).ceil() as usize + 1;
+        let mut s = 0.0;
+        grid.for_each_near(&p, reach, |j| {
+            if kind[j] == Kind::Fluid {
+                s += wendland((positions[j] - p).norm(), self.radius);
+            }
+        });
+        s / self.full
+    }
+
+    /// `(elevation in m, 1 if a surface was found else 0)`.
+    pub fn sample(&self, grid: &CellGrid<D>, positions: &[Vector<D>], kind: &[Kind]) -> (f64, f64) {
+        let dz = 0.25 * self.l0;
+        let mut z = self.base[D - 1];
+        let mut prev = self.fraction(grid, positions, kind, z);
+        if prev < 0.5 {
+            return (z, 0.0);
+        }
+        while z < self.top {
+            let f = self.fraction(grid, positions, kind, z + dz);
+            if f < 0.5 {
+                return (z + dz * (prev - 0.5) / (prev - f), 1.0);
+            }
+            prev = f;
+            z += dz;
+        }
+        (self.top, 0.0)
+    }
+}
+
+/// The pressure force on one wall plane.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ForceProbe {
+    pub axis: usize,
+    /// Coordinate of the wall plane along `axis`, m.
+    pub plane: f64,
+    /// Particle spacing, m: each wall particle stands for `l0^(D−1)` of wall.
+    pub l0: f64,
+}
+
+impl ForceProbe {
+    pub fn sample<const D: usize>(
+        &self,
+        positions: &[Vector<D>],
+        kind: &[Kind],
+        pressure: &[f64],
+    ) -> f64 {
+        let area = self.l0.powi(D as i32 - 1);
+        positions
+            .iter()
+            .zip(kind)
+            .zip(pressure)
+            .filter(|((x, k), _)| {
+                **k == Kind::Wall && (x[self.axis] - self.plane).abs() < 0.25 * self.l0
+            })
+            .map(|(_, p)| p * area)
+            .sum()
+    }
+}
+
+/// Any probe.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Probe<const D: usize> {
+    Pressure(PressureProbe<D>),
+    Elevation(ElevationProbe<D>),
+    Force(ForceProbe),
+}
+
 /// All sensors, their sampling clock and the buffered samples not yet taken by the caller.
 #[derive(Debug, Clone, Default)]
 pub struct ProbeSet<const D: usize> {
-    pub probes: Vec<PressureProbe<D>>,
+    pub probes: Vec<Probe<D>>,
     /// Seconds between samples; 0 samples every step.
     pub interval: f64,
     next: f64,
@@ -116,7 +238,11 @@ impl<const D: usize> ProbeSet<D> {
     ) {
         self.times.push(time);
         for pr in &self.probes {
-            let (p, v) = pr.sample(grid, positions, kind, pressure);
+            let (p, v) = match pr {
+                Probe::Pressure(s) => s.sample(grid, positions, kind, pressure),
+                Probe::Elevation(s) => s.sample(grid, positions, kind),
+                Probe::Force(s) => (s.sample(positions, kind, pressure), 1.0),
+            };
             self.values.push(p);
             self.validity.push(v);
         }

@@ -6,10 +6,11 @@ use crate::grid::CellGrid;
 use crate::lattice::LatticeConstants;
 use crate::linalg::multigrid::{Multigrid, MultigridParams};
 use crate::linalg::pcg::{Jacobi, Pcg};
+use crate::motion::{Dof, Kinematics, Motion};
 use crate::neighbors::NeighborList;
 use crate::particles::Kind;
 use crate::pressure::PressureSystem;
-use crate::probes::{PressureProbe, ProbeSet};
+use crate::probes::{ElevationProbe, ForceProbe, PressureProbe, Probe, ProbeSet};
 use crate::step::{PhaseTimes, StepStats};
 use crate::Vector;
 
@@ -60,6 +61,7 @@ pub struct Simulation<const D: usize> {
     pub(crate) jacobi: Jacobi,
     pub(crate) multigrid: Multigrid<D>,
     pub(crate) probes: ProbeSet<D>,
+    pub(crate) motion: Motion,
     pub(crate) step_count: u64,
     pub(crate) last: StepStats,
     pub(crate) stats: RunStats,
@@ -182,6 +184,7 @@ impl<const D: usize> Simulation<D> {
             jacobi: Jacobi::default(),
             multigrid,
             probes: ProbeSet::default(),
+            motion: Motion::default(),
             step_count: 0,
             last: StepStats::default(),
             stats: RunStats::default(),
@@ -312,6 +315,10 @@ impl<const D: usize> Simulation<D> {
                     normal.as_slice()
                 ))
             })?;
+        self.push_probe(Probe::Pressure(probe))
+    }
+
+    fn push_probe(&mut self, probe: Probe<D>) -> Result<usize, Error> {
         if !self.probes.times.is_empty() {
             return Err(Error::InvalidInput(
                 "probes must be added before sampling starts".into(),
@@ -319,6 +326,123 @@ impl<const D: usize> Simulation<D> {
         }
         self.probes.probes.push(probe);
         Ok(self.probes.probes.len() - 1)
+    }
+
+    /// Adds a wave gauge on the vertical line through `line` (x in 2D, (x, y) in 3D, m) with
+    /// weight length `radius` (m); it scans from the tank floor below the line (the lowest wall
+    /// particle within half a spacing of the line) to the top of the domain.
+    pub fn add_elevation_probe(&mut self, line: &[f64], radius: f64) -> Result<usize, Error> {
+        let l0 = self.params.spacing;
+        if line.len() != D - 1 || line.iter().any(|v| !v.is_finite()) {
+            return Err(Error::InvalidInput(format!(
+                "a wave gauge needs {} horizontal coordinates, got {line:?}",
+                D - 1
+            )));
+        }
+        if !(radius.is_finite() && radius > 0.0) {
+            return Err(Error::InvalidInput(format!(
+                "wave gauge radius {radius} must be > 0"
+            )));
+        }
+        let near = |x: &Vector<D>| (0..D - 1).all(|d| (x[d] - line[d]).abs() <= 0.5 * l0);
+        let floor = self
+            .positions
+            .iter()
+            .zip(&self.kind)
+            .filter(|(x, k)| **k == Kind::Wall && near(x))
+            .map(|(x, _)| x[D - 1])
+            .fold(f64::INFINITY, f64::min);
+        if !floor.is_finite() {
+            return Err(Error::InvalidInput(format!(
+                "no floor (wall particle) below the wave gauge at {line:?}"
+            )));
+        }
+        let mut base = Vector::<D>::zeros();
+        for d in 0..D - 1 {
+            base[d] = line[d];
+        }
+        base[D - 1] = floor + l0;
+        let top = self.domain_max[D - 1];
+        self.push_probe(Probe::Elevation(ElevationProbe::new(base, radius, top, l0)))
+    }
+
+    /// Adds a force probe on the outermost wall plane along `axis` at its low (`side < 0`) or
+    /// high (`side > 0`) end.
+    pub fn add_force_probe(&mut self, axis: usize, side: i32) -> Result<usize, Error> {
+        if axis >= D || side == 0 {
+            return Err(Error::InvalidInput(format!(
+                "force probe: axis {axis} must be < {D} and side ±1, got {side}"
+            )));
+        }
+        let walls = self
+            .positions
+            .iter()
+            .zip(&self.kind)
+            .filter(|(_, k)| **k == Kind::Wall);
+        let coords = walls.map(|(x, _)| x[axis]);
+        let plane = if side < 0 {
+            coords.fold(f64::INFINITY, f64::min)
+        } else {
+            coords.fold(f64::NEG_INFINITY, f64::max)
+        };
+        if !plane.is_finite() {
+            return Err(Error::InvalidInput(
+                "force probe: there are no wall particles".into(),
+            ));
+        }
+        let l0 = self.params.spacing;
+        self.push_probe(Probe::Force(ForceProbe { axis, plane, l0 }))
+    }
+
+    /// Sets the tank motion (replacing any before). In 2D only sway, heave and pitch are allowed.
+    pub fn set_motion(&mut self, motion: Motion) -> Result<(), Error> {
+        let dofs = motion
+            .harmonics
+            .iter()
+            .map(|h| h.dof)
+            .chain(motion.table.iter().map(|t| t.0));
+        for dof in dofs {
+            if D == 2 && !dof.in_plane() {
+                return Err(Error::InvalidInput(format!(
+                    "motion: {dof} is not possible in 2D (x, z): use sway, heave or pitch"
+                )));
+            }
+        }
+        for h in &motion.harmonics {
+            let v = [h.amplitude, h.omega, h.phase, h.ramp];
+            if v.iter().any(|x| !x.is_finite()) || h.ramp < 0.0 || h.omega < 0.0 {
+                return Err(Error::InvalidInput(format!(
+                    "motion: {} needs finite amplitude, omega ≥ 0, phase and ramp ≥ 0, got {h:?}",
+                    h.dof
+                )));
+            }
+        }
+        if D == 2 && motion.pivot[1] != 0.0 {
+            return Err(Error::InvalidInput("motion: a 2D pivot has no y".into()));
+        }
+        self.motion = motion;
+        Ok(())
+    }
+
+    /// The tank's kinematics at `t` (s).
+    pub fn motion_state(&self, t: f64) -> Result<Kinematics, Error> {
+        self.motion.state(t).map_err(|m| Error::Solver {
+            time: t,
+            step: self.step_count,
+            message: m,
+        })
+    }
+
+    /// Whether the tank moves.
+    pub fn moving(&self) -> bool {
+        !self.motion.is_static()
+    }
+
+    /// The DoFs the motion drives.
+    pub fn motion_dofs(&self) -> Vec<Dof> {
+        let mut v: Vec<Dof> = self.motion.harmonics.iter().map(|h| h.dof).collect();
+        v.extend(self.motion.table.iter().map(|t| t.0));
+        v
     }
 
     /// Seconds between probe samples (0: every step). The first sample is taken now.

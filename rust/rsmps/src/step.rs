@@ -5,6 +5,7 @@
 use crate::collision;
 use crate::error::Error;
 use crate::free_surface::{self, SurfaceThresholds};
+use crate::motion;
 use crate::operators::{self, Particles};
 use crate::particles::Kind;
 use crate::pressure::PpeCoefficients;
@@ -178,6 +179,16 @@ impl<const D: usize> Simulation<D> {
             &mut self.work_vec,
         );
         let (nu, g) = (prm.viscosity, prm.gravity);
+        // Body force: gravity at rest, the frame forces of SPEC §2 when the tank moves.
+        let frame = if self.motion.is_static() {
+            None
+        } else {
+            let k = self
+                .motion
+                .state(self.time())
+                .map_err(|m| self.solver_error(m))?;
+            Some((k, motion::embed(&g), self.motion.pivot))
+        };
         self.velocities
             .par_iter_mut()
             .zip(self.positions.par_iter_mut())
@@ -185,7 +196,15 @@ impl<const D: usize> Simulation<D> {
             .zip(self.kind.par_iter())
             .for_each(|(((u, x), lap_u), k)| {
                 if *k == Kind::Fluid {
-                    *u += (lap_u * nu + g) * dt;
+                    let f = match &frame {
+                        None => g,
+                        Some((kin, g3, pivot)) => motion::project(&kin.frame_acceleration(
+                            g3,
+                            &(motion::embed(x) - pivot),
+                            &motion::embed(u),
+                        )),
+                    };
+                    *u += (lap_u * nu + f) * dt;
                     *x += *u * dt;
                 }
             });
