@@ -168,15 +168,89 @@ SCHEMA: dict[str, dict[str, Key]] = {
         ),
         "courant_max": Key("float", "", 1.0, "max |u| dt / l0 before the run stops", POSITIVE),
     },
+    "motion": {
+        "sway": Key("harmonic", "m", ABSENT, "translation along x (length): see motion.<dof>.*"),
+        "surge": Key("harmonic", "m", ABSENT, "translation along y (width), 3D only"),
+        "heave": Key("harmonic", "m", ABSENT, "translation along z (up)"),
+        "roll": Key("harmonic", "deg", ABSENT, "rotation about x, right-handed, 3D only"),
+        "pitch": Key(
+            "harmonic",
+            "deg",
+            ABSENT,
+            "rotation about y, right-handed: positive pitch lowers the +x end",
+        ),
+        "yaw": Key("harmonic", "deg", ABSENT, "rotation about z, right-handed, 3D only"),
+        "table": Key(
+            "str",
+            "",
+            ABSENT,
+            "CSV file of the motion: a header row, then columns t (s), x, y, z (m), roll, pitch, "
+            "yaw (deg), any of them but t; 2D reads t, x, z, pitch only. Path relative to the "
+            "case file; a leading ${RSMPS_DATA} is the reference-data folder (environment "
+            "variable RSMPS_DATA, default <repo>/../shared/data). Strictly increasing t covering "
+            "[0, time.end]; interpolated by a natural cubic spline; added to the harmonics",
+        ),
+        "table_columns": Key(
+            "columns",
+            "",
+            DERIVED,
+            'our column name -> the file\'s column, e.g. { t = "t_s", pitch = "roll_deg" }; '
+            "default: the file's columns named t, x, y, z, roll, pitch, yaw",
+        ),
+        "table_scale": Key(
+            "scales",
+            "",
+            DERIVED,
+            "factor per column (our names) applied after reading, e.g. { pitch = -1.0 } to flip "
+            "a sign convention; default 1",
+        ),
+        "pivot": Key(
+            "vector",
+            "m",
+            DERIVED,
+            "centre of the rotations, tank frame; default: the origin (centre of the tank bottom)",
+        ),
+    },
+    "obstacles": {
+        "min": Key("vector", "m", REQUIRED, "lower corner of a box obstacle, inside the tank"),
+        "max": Key("vector", "m", REQUIRED, "upper corner; faces snap to the nearest lattice node"),
+    },
     "probes": {
         "name": Key("str", "", REQUIRED, "unique name: letters, digits, '_', '-', '.'"),
-        "kind": Key("str", "", REQUIRED, "probe kind", choices=("pressure",)),
-        "position": Key("vector", "m", REQUIRED, "a point on a tank wall, tank frame"),
+        "kind": Key(
+            "str",
+            "",
+            REQUIRED,
+            "pressure (wall sensor), elevation (wave gauge), force (pressure force on a wall)",
+            choices=("pressure", "elevation", "force"),
+        ),
+        "position": Key(
+            "vector",
+            "m",
+            REQUIRED,
+            "pressure: a point on a tank wall or an obstacle face ([x, y, z], 2D [x, z]); "
+            "elevation: the gauge's vertical line [x, y] (2D [x]) inside the tank; force: none",
+        ),
         "normal": Key(
-            "vector", "", DERIVED, "into the fluid; default: inward normal of the probe's wall"
+            "vector",
+            "",
+            DERIVED,
+            "pressure only: into the fluid; default: the normal of the probe's wall",
         ),
         "radius": Key(
-            "float", "m", DERIVED, "sensing radius; default: 2.1 particles.spacing", POSITIVE
+            "float",
+            "m",
+            DERIVED,
+            "pressure, elevation: sensing radius; default: 2.1 particles.spacing (pressure), "
+            "1.2 particles.spacing (elevation)",
+            POSITIVE,
+        ),
+        "wall": Key(
+            "str",
+            "",
+            REQUIRED,
+            "force only: the tank wall x-, x+, y-, y+, z- or z+ (2D: x-, x+, z-, z+)",
+            choices=("x-", "x+", "y-", "y+", "z-", "z+"),
         ),
     },
     "output": {
@@ -192,9 +266,49 @@ SCHEMA: dict[str, dict[str, Key]] = {
         ),
     },
 }
-"""Every section and key of a case file. `[[probes]]` is an array of tables."""
+"""Every section and key of a case file. `[[probes]]` and `[[obstacles]]` are arrays of tables."""
 
-ARRAY_SECTIONS = frozenset({"probes"})
+ARRAY_SECTIONS = frozenset({"probes", "obstacles"})
+
+HARMONIC: dict[str, Key] = {
+    "amplitude": Key(
+        "float", "m or deg", REQUIRED, "m for sway, surge, heave; deg for roll, pitch, yaw"
+    ),
+    "omega": Key("float", "rad/s", ABSENT, "angular frequency; exactly one of omega, period", POSITIVE),
+    "period": Key("float", "s", ABSENT, "2 pi / omega; exactly one of omega, period", POSITIVE),
+    "phase": Key("float", "deg", 0.0, "q(t) = amplitude r(t) sin(omega t + phase)"),
+    "ramp": Key(
+        "float",
+        "s",
+        0.0,
+        "ramp-up time: r = 6s^5 - 15s^4 + 10s^3, s = t / ramp, for t < ramp; 0 = none",
+        NON_NEGATIVE,
+    ),
+}
+"""Keys of the inline table of one harmonic degree of freedom, `[motion] sway = { ... }`."""
+
+DOFS = ("sway", "surge", "heave", "roll", "pitch", "yaw")
+"""sway = x, surge = y, heave = z (the seed's names); roll, pitch, yaw about x, y, z."""
+DOFS_2D = ("sway", "heave", "pitch")
+ROTATIONS = frozenset({"roll", "pitch", "yaw"})
+TABLE_COLUMNS = ("t", "x", "y", "z", "roll", "pitch", "yaw")
+"""Column names of a motion table: t (s), x, y, z (m), roll, pitch, yaw (deg)."""
+TABLE_COLUMNS_2D = ("t", "x", "z", "pitch")
+DATA_ENV = "RSMPS_DATA"
+"""Environment variable of the reference-data folder, expanded in `motion.table` paths."""
+DEFAULT_DATA_DIR = Path(__file__).resolve().parents[2].parent / "shared" / "data"
+"""Where ${RSMPS_DATA} points when the variable is unset: <repo>/../shared/data."""
+WALLS = {"x-": (0, -1), "x+": (0, 1), "y-": (1, -1), "y+": (1, 1), "z-": (2, -1), "z+": (2, 1)}
+"""Force-probe wall name -> (3D axis, side)."""
+PROBE_KEYS = {
+    "pressure": ("name", "kind", "position", "normal", "radius"),
+    "elevation": ("name", "kind", "position", "radius"),
+    "force": ("name", "kind", "wall"),
+}
+PROBE_UNITS = {"pressure": "Pa", "elevation": "m"}
+"""Unit of a probe's value by kind; force: N (3D), N/m (2D), see `probe_units`."""
+ELEVATION_RADIUS = 1.2
+"""Default sensing radius of a wave gauge, in particles.spacing."""
 
 PROBE_WALL_TOLERANCE = 0.5
 """A probe must lie within this many particles.spacing of a wall plane (and of its extent)."""
@@ -217,7 +331,17 @@ def schema_rows() -> list[tuple[str, str, str, str, str]]:
             if key.choices is not None:
                 meaning += "; one of " + ", ".join(key.choices)
             rows.append((f"{prefix}.{name}", key.type, key.unit, _fmt(key.default), meaning))
+    for name, key in HARMONIC.items():
+        meaning = key.doc + (f"; {key.range}" if key.range is not None else "")
+        rows.append((f"motion.<dof>.{name}", key.type, key.unit, _fmt(key.default), meaning))
     return rows
+
+
+def probe_units(kind: str, dimension: int) -> str:
+    """Unit of a probe's value: Pa, m, or N (3D) / N/m (2D) for a force probe."""
+    if kind == "force":
+        return "N" if dimension == 3 else "N/m"
+    return PROBE_UNITS[kind]
 
 
 # --------------------------------------------------------------------------------------------

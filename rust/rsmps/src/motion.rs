@@ -313,6 +313,22 @@ impl Motion {
     }
 }
 
+/// A tank-frame vector in 3D: 2D runs in the (x, z) plane.
+#[inline(always)]
+pub fn embed<const D: usize>(v: &crate::Vector<D>) -> Vector3<f64> {
+    match D {
+        3 => Vector3::new(v[0], v[1], v[2]),
+        2 => Vector3::new(v[0], 0.0, v[1]),
+        _ => panic!("dimension {D} is not 2 or 3"),
+    }
+}
+
+/// The inverse of [`embed`] (drops y in 2D).
+#[inline(always)]
+pub fn project<const D: usize>(v: &Vector3<f64>) -> crate::Vector<D> {
+    crate::Vector::<D>::from_fn(|d, _| if D == 2 && d == 1 { v[2] } else { v[d] })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -428,20 +444,4 @@ mod tests {
         let e = Spline::new(vec![0.0, 1.0, 1.0], vec![0.0; 3]).unwrap_err();
         assert!(e.contains("row 2"), "{e}");
     }
-}
-
-/// A tank-frame vector in 3D: 2D runs in the (x, z) plane.
-#[inline(always)]
-pub fn embed<const D: usize>(v: &crate::Vector<D>) -> Vector3<f64> {
-    match D {
-        3 => Vector3::new(v[0], v[1], v[2]),
-        2 => Vector3::new(v[0], 0.0, v[1]),
-        _ => panic!("dimension {D} is not 2 or 3"),
-    }
-}
-
-/// The inverse of [`embed`] (drops y in 2D).
-#[inline(always)]
-pub fn project<const D: usize>(v: &Vector3<f64>) -> crate::Vector<D> {
-    crate::Vector::<D>::from_fn(|d, _| if D == 2 && d == 1 { v[2] } else { v[d] })
 }
