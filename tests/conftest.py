@@ -4,11 +4,18 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-CASES = sorted((ROOT / "cases").glob("*.toml"))
+CASES = sorted((ROOT / "cases").rglob("*.toml"))
+"""Every shipped case file, subfolders included."""
+
+
+def case_id(path: Path) -> str:
+    return str(path.relative_to(ROOT / "cases"))
+
 
 CASE_2D = """
 [case]
@@ -95,3 +102,14 @@ def save_plot(path: Path, draw: Callable[..., None]) -> None:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     print(f"plot: {path}")
+
+
+def load_shipped(path: Path) -> Any:
+    """`load_case(path)` of a shipped case; skips when the reference data it reads is absent."""
+    import re
+
+    from rsmps.case import load_case
+
+    for sub in re.findall(r"\$\{RSMPS_DATA\}/([^/\"]+)", path.read_text(encoding="utf-8")):
+        data_dir(sub)
+    return load_case(path)

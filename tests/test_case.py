@@ -7,9 +7,10 @@ import math
 from pathlib import Path
 
 import pytest
-from conftest import CASE_2D, CASE_3D, CASES
+from conftest import CASE_2D, CASE_3D, CASES, case_id, load_shipped
 from rsmps import CaseError, RsmpsError
-from rsmps.case import SCHEMA, load_case, schema_rows
+from rsmps.case import HARMONIC, SCHEMA, load_case, schema_rows
+from rsmps.geometry import build_tank, count_particles
 
 
 def replace(text: str, old: str, new: str) -> str:
@@ -52,8 +53,8 @@ def test_unknown_key_is_named_with_the_allowed_keys(write_case):
 
 
 def test_unknown_section_is_named(write_case):
-    with pytest.raises(CaseError, match=r"unknown section \[motion\]"):
-        load_case(write_case(CASE_2D + "\n[motion]\nsway = 1.0\n"))
+    with pytest.raises(CaseError, match=r"unknown section \[motions\]"):
+        load_case(write_case(CASE_2D + "\n[motions]\nsway = 1.0\n"))
 
 
 def test_unknown_probe_key_is_named_with_its_index(write_case):
@@ -162,10 +163,11 @@ def test_probe_on_the_missing_roof_of_an_open_tank_is_rejected(write_case):
         load_case(write_case(text))
 
 
-def test_probe_kind_must_be_pressure(write_case):
+def test_unknown_probe_kind_names_the_kinds(write_case):
     with pytest.raises(CaseError) as e:
-        load_case(write_case(replace(CASE_2D, 'kind = "pressure"', 'kind = "elevation"')))
-    assert "probes[0].kind" in str(e.value) and "pressure" in str(e.value)
+        load_case(write_case(replace(CASE_2D, 'kind = "pressure"', 'kind = "velocity"')))
+    msg = str(e.value)
+    assert "probes[0].kind" in msg and "pressure, elevation, force" in msg
 
 
 def test_probe_normal_is_normalised_and_must_point_inwards(write_case):
@@ -243,7 +245,10 @@ def test_to_json_holds_every_resolved_key(write_case):
     data = json.loads(case.to_json())
     for section, keys in SCHEMA.items():
         if section == "probes":
-            assert set(data["probes"][0]) == set(keys)
+            assert set(data["probes"][0]) == set(keys) - {"wall"}
+            continue
+        if section in ("motion", "obstacles"):
+            assert section not in data, "absent when the case has none"
             continue
         missing = set(keys) - set(data[section]) - {"blocks"}
         assert not missing, (section, missing)
@@ -260,13 +265,13 @@ def test_resolved_case_written_back_loads_to_the_same_case(write_case):
 
 def test_every_key_in_the_schema_table_has_a_meaning():
     rows = schema_rows()
-    assert len(rows) == sum(len(k) for k in SCHEMA.values())
+    assert len(rows) == sum(len(k) for k in SCHEMA.values()) + len(HARMONIC)
     assert all(meaning for *_, meaning in rows)
 
 
-@pytest.mark.parametrize("path", CASES, ids=[p.name for p in CASES])
+@pytest.mark.parametrize("path", CASES, ids=[case_id(p) for p in CASES])
 def test_every_case_file_loads(path: Path):
-    case = load_case(path)
+    case = load_shipped(path)
     assert case.probes, "every shipped case has at least one probe"
     assert case.source and case.description
 
@@ -287,11 +292,111 @@ def _to_toml(data: dict) -> str:
 
     out = []
     for section, table in data.items():
-        if section == "probes":
-            for probe in table:
-                out.append("[[probes]]")
-                out += [f"{k} = {value(v)}" for k, v in probe.items()]
+        if section in ("probes", "obstacles"):
+            for item in table:
+                out.append(f"[[{section}]]")
+                out += [f"{k} = {value(v)}" for k, v in item.items()]
             continue
         out.append(f"[{section}]")
         out += [f"{k} = {value(v)}" for k, v in table.items()]
     return "\n".join(out) + "\n"
+
+
+GAUGE = '\n[[probes]]\nname = "W1"\nkind = "elevation"\nposition = [0.1]\n'
+FORCE = '\n[[probes]]\nname = "F1"\nkind = "force"\nwall = "x+"\n'
+
+
+def test_elevation_and_force_probes_resolve(write_case):
+    case = load_case(write_case(CASE_2D + GAUGE + FORCE))
+    _, gauge, force = case.probes
+    assert (gauge.kind, gauge.position, gauge.normal) == ("elevation", (0.1,), ())
+    assert gauge.radius == pytest.approx(1.2 * 0.01)
+    assert (force.kind, force.wall, force.position, force.radius) == ("force", "x+", (), None)
+    assert force.axis_side(2) == (0, 1)
+    data = case.to_dict()["probes"]
+    assert data[1] == {"name": "W1", "kind": "elevation", "position": [0.1], "radius": 0.012}
+    assert data[2] == {"name": "F1", "kind": "force", "wall": "x+"}
+
+
+@pytest.mark.parametrize(
+    ("wall", "dim", "axis_side"),
+    [("x-", 3, (0, -1)), ("y+", 3, (1, 1)), ("z-", 3, (2, -1)), ("z+", 2, (1, 1))],
+)
+def test_force_probe_axis_and_side(write_case, wall, dim, axis_side):
+    base = CASE_2D if dim == 2 else CASE_3D
+    case = load_case(write_case(base + FORCE.replace('"x+"', f'"{wall}"')))
+    assert case.probes[-1].axis_side(dim) == axis_side
+
+
+@pytest.mark.parametrize(
+    ("extra", "needle"),
+    [
+        (FORCE.replace('"x+"', '"y+"'), r"probes\[1\]\.wall = \"y\+\": no such wall in this 2D"),
+        (FORCE.replace('"x+"', '"up"'), r"probes\[1\]\.wall = \"up\": expected one of"),
+        (FORCE + "position = [0.2, 0.05]\n", r"probes\[1\]\.position is not a key of a force"),
+        (FORCE.replace('wall = "x+"\n', ""), r"probes\[1\]\.wall is required"),
+        (GAUGE + "normal = [1.0, 0.0]\n", r"probes\[1\]\.normal is not a key of a elevation"),
+        (
+            GAUGE.replace("[0.1]", "[0.1, 0.0]"),
+            r"probes\[1\]\.position = .*list of 1 numbers \[x\]",
+        ),
+        (GAUGE.replace("[0.1]", "[0.2]"), r"wave gauge 'W1' is not inside the tank"),
+    ],
+)
+def test_bad_elevation_and_force_probes_are_named(write_case, extra, needle):
+    with pytest.raises(CaseError, match=needle):
+        load_case(write_case(CASE_2D + extra))
+
+
+def test_force_probe_on_the_missing_roof_is_rejected(write_case):
+    text = CASE_2D.replace("closed = true", "closed = false") + FORCE.replace('"x+"', '"z+"')
+    with pytest.raises(CaseError, match="open tank; one of x-, x\\+, z-"):
+        load_case(write_case(text))
+
+
+OBSTACLE_2D = "\n[[obstacles]]\nmin = [0.05, 0.0]\nmax = [0.1, 0.04]\n"
+
+
+def test_pressure_probe_on_an_obstacle_face_gets_its_outward_normal(write_case):
+    face = CASE_2D + OBSTACLE_2D + '\n[[probes]]\nname = "O1"\nkind = "pressure"\n'
+    case = load_case(write_case(face + "position = [0.05, 0.02]\n"))
+    assert case.probes[-1].normal == (-1.0, 0.0)
+    case = load_case(write_case(face + "position = [0.08, 0.043]\n"))
+    assert case.probes[-1].normal == (0.0, 1.0)
+    with pytest.raises(CaseError, match="not on a tank wall or an obstacle face"):
+        load_case(write_case(face + "position = [0.0, 0.02]\n"))
+
+
+def test_wave_gauge_over_an_obstacle_is_rejected(write_case):
+    text = CASE_2D + OBSTACLE_2D + GAUGE.replace("[0.1]", "[0.07]")
+    with pytest.raises(CaseError, match=r"probes\[1\]\.position.*over obstacles\[0\]"):
+        load_case(write_case(text))
+
+
+@pytest.mark.parametrize(
+    ("box", "needle"),
+    [
+        ("min = [0.15, 0.0]\nmax = [0.25, 0.04]", "overlaps the tank walls"),
+        ("min = [0.05, -0.01]\nmax = [0.1, 0.04]", "overlaps the tank walls"),
+        ("min = [0.1, 0.0]\nmax = [0.05, 0.04]", "min must be below max"),
+        ("min = [0.05, 0.0]\nmax = [0.053, 0.04]", "thinner than one particles.spacing"),
+        ("min = [0.05, 0.0]\nmax = [0.1, 0.04]\nheight = 1", r"unknown key obstacles\[0\]\.height"),
+        ("min = [0.05, 0.0]", r"obstacles\[0\]\.max is required"),
+    ],
+)
+def test_bad_obstacles_are_named(write_case, box, needle):
+    with pytest.raises(CaseError, match=needle):
+        load_case(write_case(CASE_2D + f"\n[[obstacles]]\n{box}\n"))
+
+
+def test_obstacle_flush_with_a_wall_is_allowed(write_case):
+    flush = "\n[[obstacles]]\nmin = [-0.2, 0.0]\nmax = [-0.1, 0.03]\n"
+    case = load_case(write_case(CASE_2D + flush))
+    assert case.obstacles[0].min == (-0.2, 0.0)
+    assert count_particles(case) == build_tank(case).counts()
+
+
+def test_pressure_probe_buried_in_an_obstacle_is_rejected(write_case):
+    flush = "\n[[obstacles]]\nmin = [-0.2, 0.0]\nmax = [-0.1, 0.08]\n"
+    with pytest.raises(CaseError, match=r"probe 'P1' is inside obstacles\[0\]"):
+        load_case(write_case(CASE_2D + flush))  # P1 on the wall x = -0.2 behind the box

@@ -7,11 +7,11 @@ import warnings
 
 import numpy as np
 import pytest
-from conftest import CASE_2D, CASE_3D, CASES, ROOT
+from conftest import CASE_2D, CASE_3D, CASES, ROOT, case_id, load_shipped
 from rsmps.case import load_case
 from rsmps.geometry import DUMMY, FLUID, WALL, build_tank, count_particles, dummy_layers_for
 
-SEED = ROOT / "cases" / "seed_case1_sway.toml"
+SEED = ROOT / "cases" / "seed" / "seed_case1_sway.toml"
 
 
 def box_counts(n: tuple[int, ...], d: int, closed: bool, fluid_layers: int) -> tuple[int, ...]:
@@ -145,9 +145,9 @@ def test_size_off_the_lattice_warns_and_is_rounded(write_case):
     assert p.positions[p.kind == WALL, 1].max() == pytest.approx(0.3)
 
 
-@pytest.mark.parametrize("path", CASES, ids=[p.name for p in CASES])
+@pytest.mark.parametrize("path", CASES, ids=[case_id(p) for p in CASES])
 def test_case_files_build_without_warnings_and_counts_agree(path):
-    case = load_case(path)
+    case = load_shipped(path)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         p = build_tank(case)
@@ -161,3 +161,73 @@ def test_centred_lattice_with_odd_intervals(write_case):
     x = p.positions[p.kind == WALL, 0]
     assert x.min() == pytest.approx(-0.205) and x.max() == pytest.approx(0.205)
     assert count_particles(case) == p.counts()
+
+
+def box_shell(dims: tuple[int, ...]) -> tuple[int, int]:
+    """(surface, interior) node counts of a box of `dims` nodes per axis."""
+    total = math.prod(dims)
+    interior = math.prod(max(0, k - 2) for k in dims)
+    return total - interior, interior
+
+
+def test_obstacle_on_the_floor_3d_counts_by_hand(write_case):
+    # Tank 20 x 10 x 15 intervals (l0 = 0.01), fluid 4 layers. Box x 0.0..0.05 (6 nodes),
+    # y -0.02..0.02 (5 nodes), z 0..0.06 (7 nodes), resting on the floor.
+    box = "\n[[obstacles]]\nmin = [0.0, -0.02, 0.0]\nmax = [0.05, 0.02, 0.06]\n"
+    base = build_tank(load_case(write_case(CASE_3D))).counts()
+    case = load_case(write_case(CASE_3D + box))
+    p = build_tank(case)
+    counts = p.counts()
+    surface, interior = box_shell((6, 5, 7))
+    floor_layer = 6 * 5  # already floor wall particles
+    fluid_inside = 6 * 5 * 4  # fluid layers z = 0.01..0.04 inside the box
+    assert counts.fluid == base.fluid - fluid_inside
+    assert counts.wall == base.wall + surface - floor_layer
+    assert counts.dummy == base.dummy + interior
+    assert count_particles(case) == counts
+    x, y, z = p.positions.T
+    in_box = (x > -1e-9) & (x < 0.05 + 1e-9) & (np.abs(y) < 0.02 + 1e-9) & (z < 0.06 + 1e-9)
+    assert not np.any(in_box & (p.kind == FLUID))
+    inner = (x > 0.005) & (x < 0.045) & (np.abs(y) < 0.015) & (z > 0.005) & (z < 0.055)
+    assert np.all(p.kind[inner] == DUMMY) and inner.sum() == interior
+    nodes = np.rint(p.positions / 0.005).astype(np.int64)
+    assert len(np.unique(nodes, axis=0)) == len(nodes), "no duplicate particles"
+
+
+def test_floating_obstacle_2d_counts_by_hand(write_case):
+    # Tank 40 x 30 intervals, fluid 9 layers; box x -0.05..0.05 (11 nodes), z 0.03..0.06 (4 nodes).
+    box = "\n[[obstacles]]\nmin = [-0.05, 0.03]\nmax = [0.05, 0.06]\n"
+    case = load_case(write_case(CASE_2D + box))
+    counts = build_tank(case).counts()
+    fluid, wall, dummy = box_counts((40, 30), 2, True, 9)
+    surface, interior = box_shell((11, 4))
+    assert (counts.fluid, counts.wall, counts.dummy) == (
+        fluid - 11 * 4,
+        wall + surface,
+        dummy + interior,
+    )
+    assert count_particles(case) == counts
+
+
+def test_obstacle_faces_snap_to_the_nearest_node(write_case):
+    box = "\n[[obstacles]]\nmin = [-0.0449, 0.0]\nmax = [0.0351, 0.0449]\n"
+    case = load_case(write_case(CASE_2D + box))
+    lat = build_tank(case).lattice
+    lo, hi = lat.box_coords(*lat.snap_box(case.obstacles[0].min, case.obstacles[0].max))
+    assert lo == pytest.approx((-0.04, 0.0)) and hi == pytest.approx((0.04, 0.04))
+
+
+def test_overlapping_obstacles_are_united(write_case):
+    boxes = (
+        "\n[[obstacles]]\nmin = [-0.05, 0.0]\nmax = [0.0, 0.05]\n"
+        "\n[[obstacles]]\nmin = [-0.02, 0.0]\nmax = [0.05, 0.03]\n"
+    )
+    case = load_case(write_case(CASE_2D + boxes))
+    p = build_tank(case)
+    assert count_particles(case) == p.counts()
+    nodes = {tuple(v) for v in np.rint(p.positions[p.kind == DUMMY] / 0.01).astype(int)}
+    # In units of l0: box A is x -5..0, z 0..5; box B is x -2..5, z 0..3. (0, 2) lies on A's
+    # right face but inside B, so it is interior to the union: dummy, not wall.
+    assert (0, 2) in nodes and (-1, 1) in nodes
+    walls = {tuple(v) for v in np.rint(p.positions[p.kind == WALL] / 0.01).astype(int)}
+    assert (0, 5) in walls and (5, 3) in walls and (1, 3) in walls

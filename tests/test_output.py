@@ -11,7 +11,7 @@ import sys
 import h5py
 import numpy as np
 import pytest
-from conftest import CASE_2D, ROOT
+from conftest import CASE_2D, CASE_3D, ROOT
 from rsmps.case import load_case
 from rsmps.output import ResultsWriter
 
@@ -89,3 +89,36 @@ def test_status_records_failure_and_interruption(write_case, tmp_path, error, st
     with h5py.File(tmp_path / "results.h5", "r") as f:
         assert f["run"].attrs["status"] == status
         assert f["probes/P1/value"][()].tolist() == [7.0]
+
+
+KINDS = (
+    CASE_2D
+    + '\n[[probes]]\nname = "W1"\nkind = "elevation"\nposition = [0.1]\n'
+    + '\n[[probes]]\nname = "F1"\nkind = "force"\nwall = "z-"\n'
+)
+
+
+@pytest.mark.parametrize(("dim", "force_units"), [(2, "N/m"), (3, "N")])
+def test_units_and_method_per_probe_kind(write_case, tmp_path, dim, force_units):
+    text = KINDS
+    if dim == 3:
+        text = (
+            CASE_3D
+            + '\n[[probes]]\nname = "P1"\nkind = "pressure"\nposition = [-0.1, 0.0, 0.02]\n'
+            + '\n[[probes]]\nname = "W1"\nkind = "elevation"\nposition = [0.05, 0.0]\n'
+            + '\n[[probes]]\nname = "F1"\nkind = "force"\nwall = "z-"\n'
+        )
+    case = load_case(write_case(text))
+    with ResultsWriter(tmp_path, case) as w:
+        w.append_probes([0.1], [[1.0, 0.05, 3.0]], [[1.0, 1.0, 1.0]])
+    with h5py.File(tmp_path / "results.h5", "r") as f:
+        units = {n: f[f"probes/{n}"].attrs["units"] for n in ("P1", "W1", "F1")}
+        assert units == {"P1": "Pa", "W1": "m", "F1": force_units}
+        assert f["probes/F1/value"].attrs["units"] == force_units
+        assert f["probes/F1"].attrs["wall"] == "z-" and "position" not in f["probes/F1"].attrs
+        assert "normal" not in f["probes/W1"].attrs and f["probes/W1"].attrs["radius"] > 0
+        methods = {n: f[f"probes/{n}"].attrs["method"] for n in ("P1", "W1", "F1")}
+        assert "fluid fraction" in methods["W1"] and "l0^(D-1)" in methods["F1"]
+        assert len(set(methods.values())) == 3
+    header = (tmp_path / "probes.csv").read_text().splitlines()[0]
+    assert header == f"time [s],P1 [Pa],W1 [m],F1 [{force_units}]"

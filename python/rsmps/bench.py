@@ -3,8 +3,8 @@
 Benchmarks (default: B1 B2):
 
 - **B1**: cases/dam_break_2d.toml as is (2D Koshizuka & Oka dam break, l0 = 0.146/50), 1,000 steps.
-- **B2**: cases/seed_case1_sway.toml at l0 = 10 mm, 200 steps.
-- **B3**: cases/seed_case1_sway.toml at its own l0 = 5 mm (the paper's resolution), 20 steps.
+- **B2**: cases/seed/seed_case1_sway.toml at l0 = 10 mm, 200 steps.
+- **B3**: cases/seed/seed_case1_sway.toml at its own l0 = 5 mm (the paper's resolution), 20 steps.
 
 For each benchmark the particles and the `Simulation` are built (timed apart, as set-up), a few
 warm-up steps are run and not counted, then the measured steps are run with one `advance_to`.
@@ -78,14 +78,14 @@ BENCHMARKS: dict[str, Benchmark] = {
         ),
         Benchmark(
             "B2",
-            "seed_case1_sway.toml",
+            "seed/seed_case1_sway.toml",
             200,
             "seed tank 800 x 350 x 500 mm, 50 % fill, closed, l0 = 10 mm",
             {"spacing": 0.01},
         ),
         Benchmark(
             "B3",
-            "seed_case1_sway.toml",
+            "seed/seed_case1_sway.toml",
             20,
             "seed tank 800 x 350 x 500 mm, 50 % fill, closed, l0 = 5 mm (the paper's)",
         ),

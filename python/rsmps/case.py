@@ -13,14 +13,19 @@ exactly like the file.
 from __future__ import annotations
 
 import copy
+import csv
 import json
 import math
+import os
 import re
 import tomllib
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
 
 from rsmps import geometry
 from rsmps.errors import CaseError
@@ -274,7 +279,9 @@ HARMONIC: dict[str, Key] = {
     "amplitude": Key(
         "float", "m or deg", REQUIRED, "m for sway, surge, heave; deg for roll, pitch, yaw"
     ),
-    "omega": Key("float", "rad/s", ABSENT, "angular frequency; exactly one of omega, period", POSITIVE),
+    "omega": Key(
+        "float", "rad/s", ABSENT, "angular frequency; exactly one of omega, period", POSITIVE
+    ),
     "period": Key("float", "s", ABSENT, "2 pi / omega; exactly one of omega, period", POSITIVE),
     "phase": Key("float", "deg", 0.0, "q(t) = amplitude r(t) sin(omega t + phase)"),
     "ramp": Key(
@@ -416,12 +423,114 @@ class Solver:
 class Probe:
     name: str
     kind: str
+    """pressure, elevation or force"""
     position: tuple[float, ...]
-    """m, tank frame, on a wall"""
+    """m, tank frame: pressure D floats on a wall; elevation D - 1 floats (x[, y]); force ()"""
     normal: tuple[float, ...]
-    """unit vector into the fluid"""
-    radius: float
-    """m"""
+    """pressure: unit vector into the fluid; other kinds ()"""
+    radius: float | None
+    """m; None for a force probe"""
+    wall: str | None = None
+    """force: "x-", "x+", "y-", "y+", "z-" or "z+"; other kinds None"""
+
+    def axis_side(self, dimension: int) -> tuple[int, int]:
+        """Force probe: (axis index in the D axes, side -1 or +1) of `wall`."""
+        assert self.wall is not None, f"probe {self.name} is not a force probe"
+        axis, side = WALLS[self.wall]
+        return (1 if axis == 2 else axis) if dimension == 2 else axis, side
+
+    def to_dict(self) -> dict[str, Any]:
+        """The probe's keys as in the case file (only those of its kind)."""
+        out: dict[str, Any] = {"name": self.name, "kind": self.kind}
+        if self.kind == "force":
+            out["wall"] = self.wall
+            return out
+        out["position"] = list(self.position)
+        if self.kind == "pressure":
+            out["normal"] = list(self.normal)
+        out["radius"] = self.radius
+        return out
+
+
+@dataclass(frozen=True)
+class Harmonic:
+    """One harmonic degree of freedom, in the case file's units."""
+
+    dof: str
+    """sway, surge, heave, roll, pitch or yaw"""
+    amplitude: float
+    """m (sway, surge, heave) or deg (roll, pitch, yaw)"""
+    omega: float
+    """rad/s"""
+    phase: float
+    """deg"""
+    ramp: float
+    """s, 0 = none"""
+
+
+@dataclass(frozen=True)
+class MotionTable:
+    """A tabulated motion read from a CSV file, in the file's units after `scale`."""
+
+    file: str
+    """`motion.table` as written in the case file"""
+    path: Path
+    """the file actually read"""
+    columns: tuple[tuple[str, str], ...]
+    """(our name, the file's column name) of every column used, t first"""
+    scale: tuple[tuple[str, float], ...]
+    """(our name, factor) given by motion.table_scale"""
+    data: Mapping[str, NDArray[np.float64]] = field(compare=False, repr=False)
+    """our name -> values: t (s), x, y, z (m), roll, pitch, yaw (deg), scaled"""
+
+
+@dataclass(frozen=True)
+class Motion:
+    """The tank's motion: the sum of the harmonics and the table, rotations about `pivot`."""
+
+    harmonics: tuple[Harmonic, ...]
+    table: MotionTable | None
+    pivot: tuple[float, ...]
+    """m, tank frame"""
+
+    def core_arguments(
+        self,
+    ) -> tuple[list[dict[str, object]], dict[str, object] | None, list[float]]:
+        """(harmonics, table, pivot) for `Simulation.set_motion` (docs/core-api.md).
+
+        The one place where the case file's units become the core's: deg -> rad for the
+        rotation amplitudes, the phases and the rotation columns; the column t becomes "time".
+        """
+        harmonics: list[dict[str, object]] = [
+            {
+                "dof": h.dof,
+                "amplitude": math.radians(h.amplitude) if h.dof in ROTATIONS else h.amplitude,
+                "omega": h.omega,
+                "phase": math.radians(h.phase),
+                "ramp": h.ramp,
+            }
+            for h in self.harmonics
+        ]
+        table: dict[str, object] | None = None
+        if self.table is not None:
+            table = {}
+            for name, values in self.table.data.items():
+                key = "time" if name == "t" else name
+                table[key] = np.radians(values) if name in ROTATIONS else values.copy()
+        return harmonics, table, list(self.pivot)
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            h.dof: {"amplitude": h.amplitude, "omega": h.omega, "phase": h.phase, "ramp": h.ramp}
+            for h in self.harmonics
+        }
+        if self.table is not None:
+            out["table"] = str(self.table.path)
+            out["table_columns"] = dict(self.table.columns)
+            if self.table.scale:
+                out["table_scale"] = dict(self.table.scale)
+        out["pivot"] = list(self.pivot)
+        return out
 
 
 @dataclass(frozen=True)
@@ -449,6 +558,10 @@ class Case:
     solver: Solver
     probes: tuple[Probe, ...]
     output: Output
+    motion: Motion | None = None
+    """None: the tank is at rest"""
+    obstacles: tuple[Block, ...] = ()
+    """box obstacles, m, tank frame, as written (geometry snaps them to the lattice)"""
 
     def to_dict(self) -> dict[str, Any]:
         """The resolved case in the shape of the TOML file (loading it again gives this case)."""
@@ -460,7 +573,7 @@ class Case:
         fluid.update(
             density=self.fluid.density, viscosity=self.fluid.viscosity, gravity=self.fluid.gravity
         )
-        return {
+        out: dict[str, Any] = {
             "case": {
                 "name": self.name,
                 "dimension": self.dimension,
@@ -472,21 +585,17 @@ class Case:
             "particles": {"spacing": self.spacing},
             "time": {"step": self.time.step, "end": self.time.end},
             "solver": dict(vars(self.solver)),
-            "probes": [
-                {
-                    "name": p.name,
-                    "kind": p.kind,
-                    "position": list(p.position),
-                    "normal": list(p.normal),
-                    "radius": p.radius,
-                }
-                for p in self.probes
-            ],
+            "probes": [p.to_dict() for p in self.probes],
             "output": {
                 "probe_rate": self.output.probe_rate,
                 "snapshot_interval": self.output.snapshot_interval,
             },
         }
+        if self.motion is not None:
+            out["motion"] = self.motion.to_dict()
+        if self.obstacles:
+            out["obstacles"] = [{"min": list(b.min), "max": list(b.max)} for b in self.obstacles]
+        return out
 
     def to_json(self) -> str:
         """`to_dict()` as JSON text (stored as /case in results.h5)."""
@@ -587,10 +696,16 @@ class _Validator:
             raise self.fail(key, value, f"must be {rng}")
         return x
 
-    def vector(self, key: str, value: Any, rng: Range | None = None) -> tuple[float, ...]:
-        if not isinstance(value, list) or len(value) != self.dim:
-            axes = "[x, y, z]" if self.dim == 3 else "[x, z]"
-            raise self.fail(key, value, f"expected a list of {self.dim} numbers {axes}")
+    def vector(
+        self, key: str, value: Any, rng: Range | None = None, horizontal: bool = False
+    ) -> tuple[float, ...]:
+        """D numbers, or D - 1 (the horizontal axes) when `horizontal`."""
+        n = self.dim - 1 if horizontal else self.dim
+        if not isinstance(value, list) or len(value) != n:
+            axes = {3: "[x, y, z]", 2: "[x, z]"}[self.dim]
+            if horizontal:
+                axes = "[x, y]" if self.dim == 3 else "[x]"
+            raise self.fail(key, value, f"expected a list of {n} numbers {axes}")
         return tuple(self.number(f"{key}[{i}]", v, rng) for i, v in enumerate(value))
 
     def value(self, key: str, spec: Key, value: Any) -> Any:
@@ -703,7 +818,9 @@ class _Validator:
                 f"exceeds one sample per step (1 / time.step = {1.0 / time.step:g} Hz)",
             )
         lattice = geometry.Lattice.of(tank.size, tank.closed, spacing, solver.re_number_density)
-        probes = self.probes(raw.get("probes", []), lattice)
+        obstacles = self.obstacles(raw.get("obstacles", []), tank, lattice)
+        motion = self.motion(raw["motion"], time) if "motion" in raw else None
+        probes = self.probes(raw.get("probes", []), lattice, obstacles)
         case = Case(
             path=self.path,
             name=head["name"],
@@ -717,6 +834,8 @@ class _Validator:
             solver=solver,
             probes=probes,
             output=Output(**output),
+            motion=motion,
+            obstacles=obstacles,
         )
         self.particle_count(case)
         return case
@@ -749,61 +868,360 @@ class _Validator:
             **{k: values[k] for k in ("density", "viscosity", "gravity")},
         )
 
-    def probes(self, value: Any, lattice: geometry.Lattice) -> tuple[Probe, ...]:
+    def obstacles(self, value: Any, tank: Tank, lattice: geometry.Lattice) -> tuple[Block, ...]:
+        if not isinstance(value, list):
+            raise self.fail("obstacles", value, "expected an array of tables [[obstacles]]")
+        lo = [-s / 2 for s in tank.size[:-1]] + [0.0]
+        hi = [s / 2 for s in tank.size[:-1]] + [tank.size[-1]]
+        out = []
+        for i, table in enumerate(value):
+            where = f"obstacles[{i}]"
+            if not isinstance(table, dict):
+                raise self.fail(where, table, "expected a table [[obstacles]]")
+            self.check_keys(where, table, SCHEMA["obstacles"])
+            values = {
+                k: self.value(f"{where}.{k}", SCHEMA["obstacles"][k], v) for k, v in table.items()
+            }
+            values = self.filled(where, "obstacles", values)
+            box = {"min": list(values["min"]), "max": list(values["max"])}
+            if not all(a < b for a, b in zip(values["min"], values["max"], strict=True)):
+                raise self.fail(where, box, "min must be below max on every axis")
+            for a in range(self.dim):
+                if values["min"][a] < lo[a] - 1e-9 or values["max"][a] > hi[a] + 1e-9:
+                    raise self.fail(
+                        where, box, f"the obstacle overlaps the tank walls {_box(lo, hi)}"
+                    )
+            node_lo, node_hi = lattice.snap_box(values["min"], values["max"])
+            if any(b - a < 1 for a, b in zip(node_lo, node_hi, strict=True)):
+                raise self.fail(
+                    where,
+                    box,
+                    f"thinner than one particles.spacing = {_fmt(lattice.spacing)} m on an axis "
+                    "(its faces snap to the nearest lattice nodes)",
+                )
+            out.append(Block(values["min"], values["max"]))
+        return tuple(out)
+
+    def motion(self, table: Any, time: Time) -> Motion | None:
+        if not isinstance(table, dict):
+            raise self.fail("motion", table, "expected a table [motion]")
+        self.check_keys("motion", table, SCHEMA["motion"])
+        dofs = DOFS if self.dim == 3 else DOFS_2D
+        harmonics = []
+        for dof in DOFS:
+            if dof not in table:
+                continue
+            if dof not in dofs:
+                raise self.fail(
+                    f"motion.{dof}",
+                    table[dof],
+                    "not available in a 2D case (x, z): use " + ", ".join(dofs),
+                )
+            harmonics.append(self.harmonic(dof, table[dof]))
+        pivot = (
+            self.vector("motion.pivot", table["pivot"]) if "pivot" in table else (0.0,) * self.dim
+        )
+        motion_table = None
+        if "table" in table:
+            motion_table = self.motion_table(table, time)
+        else:
+            for key in ("table_columns", "table_scale"):
+                if key in table:
+                    raise self.fail(f"motion.{key}", table[key], "needs motion.table")
+        if not harmonics and motion_table is None:
+            return None
+        return Motion(tuple(harmonics), motion_table, pivot)
+
+    def harmonic(self, dof: str, value: Any) -> Harmonic:
+        where = f"motion.{dof}"
+        unit = "deg" if dof in ROTATIONS else "m"
+        if not isinstance(value, dict):
+            raise self.fail(
+                where, value, f"expected an inline table {{ amplitude ({unit}), omega | period }}"
+            )
+        self.check_keys(where, value, HARMONIC)
+        v = {k: self.number(f"{where}.{k}", x, HARMONIC[k].range) for k, x in value.items()}
+        if "amplitude" not in v:
+            raise CaseError(f"{self.label}: {where}.amplitude is required ({unit})")
+        if ("omega" in v) == ("period" in v):
+            raise self.fail(where, value, "give exactly one of omega (rad/s) and period (s)")
+        omega = v["omega"] if "omega" in v else 2.0 * math.pi / v["period"]
+        return Harmonic(dof, v["amplitude"], omega, v.get("phase", 0.0), v.get("ramp", 0.0))
+
+    def table_path(self, value: str) -> Path:
+        prefix = "${" + DATA_ENV + "}"
+        if value.startswith(prefix):
+            root = os.environ.get(DATA_ENV) or str(DEFAULT_DATA_DIR)
+            value = root + value[len(prefix) :]
+        elif "${" in value:
+            raise self.fail(
+                "motion.table", value, f"only a leading {prefix} is expanded in the path"
+            )
+        path = Path(value).expanduser()
+        return path if path.is_absolute() else self.path.parent / path
+
+    def motion_table(self, table: dict[str, Any], time: Time) -> MotionTable:
+        file = table["table"]
+        if not isinstance(file, str):
+            raise self.fail("motion.table", file, "expected a string (a CSV file's path)")
+        path = self.table_path(file)
+        names = TABLE_COLUMNS if self.dim == 3 else TABLE_COLUMNS_2D
+        mapping: dict[str, str] = {}
+        for key in ("table_columns", "table_scale"):
+            given = table.get(key, {})
+            if not isinstance(given, dict):
+                raise self.fail(f"motion.{key}", given, "expected an inline table { t = ..., ... }")
+            for name in given:
+                if name not in names:
+                    raise CaseError(
+                        f"{self.label}: unknown column motion.{key}.{name}; "
+                        f"allowed in {self.dim}D: " + ", ".join(names)
+                    )
+        for name, column in table.get("table_columns", {}).items():
+            if not isinstance(column, str):
+                raise self.fail(f"motion.table_columns.{name}", column, "expected a string")
+            mapping[name] = column
+        scale = {
+            name: self.number(f"motion.table_scale.{name}", x, None)
+            for name, x in table.get("table_scale", {}).items()
+        }
+        try:
+            with open(path, newline="", encoding="utf-8") as fh:
+                rows = [
+                    (line, row)
+                    for line, row in enumerate(csv.reader(fh), start=1)
+                    if row and not row[0].lstrip().startswith("#")
+                ]
+        except OSError as e:
+            raise self.fail("motion.table", file, f"cannot read {path}: {e.strerror}") from None
+        where = f"motion.table {path}"
+        if not rows:
+            raise CaseError(f"{self.label}: {where}: empty file (expected a header row)")
+        header = [h.strip() for h in rows[0][1]]
+        used = set(mapping.values())
+        for name in names:
+            if name not in mapping and name in header and name not in used:
+                mapping[name] = name
+        for name, column in mapping.items():
+            if column not in header:
+                raise self.fail(
+                    f"motion.table_columns.{name}",
+                    column,
+                    f"no such column in {path}; its columns: " + ", ".join(header),
+                )
+        if "t" not in mapping:
+            raise CaseError(
+                f"{self.label}: {where}: no time column: name one t or map it with "
+                f'motion.table_columns = {{ t = "..." }}; its columns: ' + ", ".join(header)
+            )
+        if len(mapping) < 2:
+            raise CaseError(
+                f"{self.label}: {where}: no motion column ({', '.join(names[1:])}) besides t; "
+                "its columns: " + ", ".join(header)
+            )
+        for name in scale:
+            if name not in mapping:
+                raise self.fail(
+                    f"motion.table_scale.{name}", scale[name], f"the table has no column {name}"
+                )
+        order = [n for n in names if n in mapping]
+        index = {n: header.index(mapping[n]) for n in order}
+        values = np.empty((len(rows) - 1, len(order)))
+        for r, (line, row) in enumerate(rows[1:]):
+            for c, name in enumerate(order):
+                cell = row[index[name]].strip() if index[name] < len(row) else ""
+                try:
+                    x = float(cell)
+                except ValueError:
+                    x = math.nan
+                if not math.isfinite(x):
+                    raise CaseError(
+                        f"{self.label}: {where}: row {r + 1} (line {line}), column "
+                        f"{mapping[name]!r} = {cell!r}: expected a finite number"
+                    )
+                values[r, c] = x
+        if len(values) < 2:
+            raise CaseError(f"{self.label}: {where}: {len(values)} rows, at least 2 are needed")
+        data = {
+            name: np.ascontiguousarray(values[:, c]) * scale.get(name, 1.0)
+            for c, name in enumerate(order)
+        }
+        t = data["t"]
+        bad = np.nonzero(np.diff(t) <= 0.0)[0]
+        if len(bad):
+            r = int(bad[0]) + 1
+            raise CaseError(
+                f"{self.label}: {where}: time not strictly increasing at row {r + 1} "
+                f"(line {rows[r + 1][0]}): t = {float(t[r])!r} s after {float(t[r - 1])!r} s"
+            )
+        if t[0] > 0.0 or t[-1] < time.end:
+            raise self.fail(
+                "motion.table",
+                file,
+                f"the table covers t = {float(t[0])!r} to {float(t[-1])!r} s, the run needs [0, "
+                f"time.end = {_fmt(time.end)}] s",
+            )
+        return MotionTable(
+            file=file,
+            path=path,
+            columns=tuple((n, mapping[n]) for n in order),
+            scale=tuple(scale.items()),
+            data=data,
+        )
+
+    def probes(
+        self, value: Any, lattice: geometry.Lattice, obstacles: tuple[Block, ...]
+    ) -> tuple[Probe, ...]:
         if not isinstance(value, list):
             raise self.fail("probes", value, "expected an array of tables [[probes]]")
         out: list[Probe] = []
+        boxes = [lattice.snap_box(b.min, b.max) for b in obstacles]
         for i, table in enumerate(value):
             where = f"probes[{i}]"
             if not isinstance(table, dict):
                 raise self.fail(where, table, "expected a table [[probes]]")
-            if "kind" in table and table["kind"] not in SCHEMA["probes"]["kind"].choices:  # type: ignore[operator]
+            kinds = PROBE_KEYS
+            if "kind" in table and table["kind"] not in kinds:
                 raise self.fail(
-                    f"{where}.kind", table["kind"], "unknown probe kind; this version has: pressure"
+                    f"{where}.kind", table["kind"], "unknown probe kind; one of " + ", ".join(kinds)
                 )
             self.check_keys(where, table, SCHEMA["probes"])
-            values = {
-                k: self.value(f"{where}.{k}", SCHEMA["probes"][k], v) for k, v in table.items()
-            }
-            values = self.filled(where, "probes", values)
-            name = values["name"]
+            if "kind" not in table:
+                raise CaseError(
+                    f"{self.label}: {where}.kind is required: one of " + ", ".join(kinds)
+                )
+            kind = table["kind"]
+            allowed = PROBE_KEYS[kind]
+            for k in table:
+                if k not in allowed:
+                    raise CaseError(
+                        f"{self.label}: {where}.{k} is not a key of a {kind} probe; its keys: "
+                        + ", ".join(allowed)
+                    )
+            spec = SCHEMA["probes"]
+            for k in allowed:
+                if k not in table and spec[k].default is REQUIRED:
+                    raise CaseError(f"{self.label}: {where}.{k} is required: {spec[k].doc}")
+            name = self.value(f"{where}.name", spec["name"], table["name"])
             if not _NAME_RE.match(name):
                 raise self.fail(f"{where}.name", name, "use letters, digits, '_', '-' and '.' only")
             if any(p.name == name for p in out):
                 raise self.fail(f"{where}.name", name, "duplicate probe name")
-            position = values["position"]
-            tol = PROBE_WALL_TOLERANCE * lattice.spacing + 1e-9
-            walls = lattice.walls_near(position, tol)
-            if not walls:
+            radius = None
+            if "radius" in allowed:
+                default = ELEVATION_RADIUS if kind == "elevation" else 2.1
+                radius = (
+                    self.number(f"{where}.radius", table["radius"], spec["radius"].range)
+                    if "radius" in table
+                    else default * lattice.spacing
+                )
+            if kind == "pressure":
+                position = self.vector(f"{where}.position", table["position"])
+                normal = self.pressure_normal(where, name, table, position, lattice, boxes)
+                out.append(Probe(name, kind, position, normal, radius))
+            elif kind == "elevation":
+                position = self.vector(f"{where}.position", table["position"], horizontal=True)
+                self.check_gauge(where, name, position, lattice, boxes)
+                out.append(Probe(name, kind, position, (), radius))
+            else:
+                wall = self.value(f"{where}.wall", spec["wall"], table["wall"])
+                allowed_walls = [
+                    w
+                    for w, (axis, side) in WALLS.items()
+                    if (self.dim == 3 or axis != 1) and (lattice.closed or w != "z+")
+                ]
+                if wall not in allowed_walls:
+                    raise self.fail(
+                        f"{where}.wall",
+                        wall,
+                        f"no such wall in this {self.dim}D "
+                        f"{'closed' if lattice.closed else 'open'} tank; one of "
+                        + ", ".join(allowed_walls),
+                    )
+                out.append(Probe(name, kind, (), (), None, wall))
+        return tuple(out)
+
+    def pressure_normal(
+        self,
+        where: str,
+        name: str,
+        table: dict[str, Any],
+        position: tuple[float, ...],
+        lattice: geometry.Lattice,
+        boxes: list[tuple[tuple[int, ...], tuple[int, ...]]],
+    ) -> tuple[float, ...]:
+        """The unit normal into the fluid of a pressure probe on a tank wall or obstacle face."""
+        tol = PROBE_WALL_TOLERANCE * lattice.spacing + 1e-9
+        walls = sorted(
+            lattice.walls_near(position, tol) + lattice.obstacle_faces_near(boxes, position, tol)
+        )
+        if not walls:
+            on = " or an obstacle face" if boxes else ""
+            raise self.fail(
+                f"{where}.position",
+                list(position),
+                f"probe {name!r} is not on a tank wall{on} (within {tol:.3g} m = "
+                f"{PROBE_WALL_TOLERANCE} particles.spacing of a wall inside "
+                f"{_box(lattice.inner_min, lattice.inner_max)})",
+            )
+        for k, (node_lo, node_hi) in enumerate(boxes):
+            # Inside the box by more than `tol`, or on a tank wall the box covers.
+            lo, hi = lattice.box_coords(node_lo, node_hi)
+            n = lattice.intervals
+            if all(
+                (lo[a] - tol if node_lo[a] == 0 else lo[a] + tol)
+                < position[a]
+                < (hi[a] + tol if node_hi[a] == n[a] else hi[a] - tol)
+                for a in range(self.dim)
+            ):
                 raise self.fail(
                     f"{where}.position",
                     list(position),
-                    f"probe {name!r} is not on a tank wall (within {tol:.3g} m = "
-                    f"{PROBE_WALL_TOLERANCE} particles.spacing of a wall inside "
-                    f"{_box(lattice.inner_min, lattice.inner_max)})",
+                    f"probe {name!r} is inside obstacles[{k}] (snapped to {_box(lo, hi)})",
                 )
-            inward = walls[0][1]
-            if "normal" in values:
-                normal = values["normal"]
-                norm = math.sqrt(sum(c * c for c in normal))
-                if norm == 0.0:
-                    raise self.fail(f"{where}.normal", list(normal), "must not be zero")
-                normal = tuple(c / norm for c in normal)
-                if sum(a * b for a, b in zip(normal, inward, strict=True)) <= 0.0:
-                    raise self.fail(
-                        f"{where}.normal", list(values["normal"]), "must point into the tank"
-                    )
-            else:
-                if len(walls) > 1 and abs(walls[0][0] - walls[1][0]) < 1e-12:
-                    raise self.fail(
-                        f"{where}.position",
-                        list(position),
-                        f"probe {name!r} is at an edge between walls: give probes[{i}].normal",
-                    )
-                normal = inward
-            radius = values.get("radius", 2.1 * lattice.spacing)
-            out.append(Probe(name, values["kind"], position, normal, radius))
-        return tuple(out)
+        inward = walls[0][1]
+        if "normal" in table:
+            given = self.vector(f"{where}.normal", table["normal"])
+            norm = math.sqrt(sum(c * c for c in given))
+            if norm == 0.0:
+                raise self.fail(f"{where}.normal", list(given), "must not be zero")
+            normal = tuple(c / norm for c in given)
+            if sum(a * b for a, b in zip(normal, inward, strict=True)) <= 0.0:
+                raise self.fail(f"{where}.normal", list(given), "must point into the tank")
+            return normal
+        if len(walls) > 1 and abs(walls[0][0] - walls[1][0]) < 1e-12:
+            raise self.fail(
+                f"{where}.position",
+                list(position),
+                f"probe {name!r} is at an edge between walls: give {where}.normal",
+            )
+        return inward
+
+    def check_gauge(
+        self,
+        where: str,
+        name: str,
+        position: tuple[float, ...],
+        lattice: geometry.Lattice,
+        boxes: list[tuple[tuple[int, ...], tuple[int, ...]]],
+    ) -> None:
+        """A wave gauge's line must be inside the tank and not over an obstacle."""
+        lo, hi = lattice.inner_min[:-1], lattice.inner_max[:-1]
+        if not all(a < x < b for a, x, b in zip(lo, position, hi, strict=True)):
+            raise self.fail(
+                f"{where}.position",
+                list(position),
+                f"wave gauge {name!r} is not inside the tank {_box(lo, hi)}",
+            )
+        for k, (node_lo, node_hi) in enumerate(boxes):
+            a, b = lattice.box_coords(node_lo, node_hi)
+            if all(a[j] <= position[j] <= b[j] for j in range(len(position))):
+                raise self.fail(
+                    f"{where}.position",
+                    list(position),
+                    f"wave gauge {name!r} stands over obstacles[{k}] (the gauge measures the "
+                    "surface height from the tank bottom)",
+                )
 
     def particle_count(self, case: Case) -> None:
         counts = geometry.count_particles(case)

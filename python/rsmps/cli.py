@@ -87,14 +87,45 @@ def _info(args: argparse.Namespace) -> int:
         f"courant    free-fall speed sqrt(2 g h) = {u:.3g} m/s gives u dt / l0 = "
         f"{u * case.time.step / l0:.3g} (limit {case.solver.courant_max:g})"
     )
+    lat_obstacles = [lat.box_coords(*lat.snap_box(b.min, b.max)) for b in case.obstacles]
+    for i, (lo, hi) in enumerate(lat_obstacles):
+        lines.append(f"obstacle   {i}: {_vec(lo)} to {_vec(hi)} m (snapped to the lattice)")
+    lines.extend(_motion_lines(case))
     for p in case.probes:
-        lines.append(
-            f"probe      {p.name}: {p.kind} at {_vec(p.position)} m, normal {_vec(p.normal)}, "
-            f"radius {p.radius:g} m"
-        )
+        if p.kind == "pressure":
+            where = f"at {_vec(p.position)} m, normal {_vec(p.normal)}, radius {p.radius:g} m"
+        elif p.kind == "elevation":
+            where = f"on the vertical line {_vec(p.position)} m, radius {p.radius:g} m"
+        else:
+            where = f"on the wall {p.wall}"
+        lines.append(f"probe      {p.name}: {p.kind} {where}")
     lines.extend(_lattice_constants(case, particles))
     print("\n".join(lines))
     return 0
+
+
+def _motion_lines(case: Case) -> list[str]:
+    motion = case.motion
+    if motion is None:
+        return ["motion     none (tank at rest)"]
+    lines = []
+    for h in motion.harmonics:
+        unit = "deg" if h.dof in ("roll", "pitch", "yaw") else "m"
+        ramp = f", ramp {h.ramp:g} s" if h.ramp > 0 else ""
+        lines.append(
+            f"motion     {h.dof}: {h.amplitude:g} {unit} sin({h.omega:g} t + {h.phase:g} deg)"
+            f" (period {2 * math.pi / h.omega:.4g} s{ramp})"
+        )
+    if motion.table is not None:
+        t = motion.table.data["t"]
+        cols = ", ".join(f"{ours} = {theirs!r}" for ours, theirs in motion.table.columns)
+        scale = "".join(f", {n} x {f:g}" for n, f in motion.table.scale)
+        lines.append(
+            f"motion     table {motion.table.path}: {len(t):,} rows, t = {t[0]:g} to {t[-1]:g} s; "
+            f"{cols}{scale}"
+        )
+    lines.append(f"pivot      {_vec(motion.pivot)} m")
+    return lines
 
 
 def _fluid_height(case: Case) -> float:

@@ -14,6 +14,12 @@ with a warning), centred in x and y, with the bottom at z = 0.
 - Fluid (kind 0): nodes strictly inside the tank and strictly inside the fluid region
   (z < depth, or min < x < max of a block, with a tolerance of 1e-6 l0; blocks are united).
 
+- Obstacles (`[[obstacles]]` boxes): each face snaps to the nearest lattice node (no warning; the
+  snapped box is what `Lattice.snap_box` returns). The solid is the union of the snapped node
+  boxes; its nodes with a lattice neighbour (any of the 3^D - 1) outside the solid are wall
+  particles (kind 1), the others dummy particles (kind 2), and fluid nodes inside it are removed.
+  A box resting on the floor shares its bottom layer with the floor's wall nodes.
+
 Particles are ordered fluid, wall, dummy; within each kind in lattice order (z slowest, x fastest).
 """
 
@@ -99,6 +105,59 @@ class Lattice:
         if self._vertical(axis):
             return (index * self.spacing).astype(np.float64)
         return ((2 * index - self.intervals[axis]) * (0.5 * self.spacing)).astype(np.float64)
+
+    def node_index(self, axis: int, coord: float) -> int:
+        """Index of the lattice node nearest to `coord` (m) on `axis`."""
+        x = coord / self.spacing
+        if not self._vertical(axis):
+            x += 0.5 * self.intervals[axis]
+        return math.floor(x + 0.5)
+
+    def snap_box(
+        self, lo: Sequence[float], hi: Sequence[float]
+    ) -> tuple[tuple[int, ...], tuple[int, ...]]:
+        """Node indices (inclusive) of the box [lo, hi] (m) with each face on the nearest node."""
+        return (
+            tuple(self.node_index(a, c) for a, c in enumerate(lo)),
+            tuple(self.node_index(a, c) for a, c in enumerate(hi)),
+        )
+
+    def box_coords(
+        self, node_lo: Sequence[int], node_hi: Sequence[int]
+    ) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """Coordinates (m) of the corners of a node box."""
+        return (
+            tuple(self._coord(a, i) for a, i in enumerate(node_lo)),
+            tuple(self._coord(a, i) for a, i in enumerate(node_hi)),
+        )
+
+    def obstacle_faces_near(
+        self,
+        boxes: Sequence[tuple[tuple[int, ...], tuple[int, ...]]],
+        position: Sequence[float],
+        tol: float,
+    ) -> list[tuple[float, tuple[float, ...]]]:
+        """(distance, outward unit normal) of the obstacle faces within `tol` m of `position`.
+
+        `boxes` are snapped node boxes (`snap_box`). A face lying on a tank wall plane is not
+        exposed and is skipped.
+        """
+        dim = self.dimension
+        found = []
+        for node_lo, node_hi in boxes:
+            lo, hi = self.box_coords(node_lo, node_hi)
+            if not all(lo[a] - tol <= position[a] <= hi[a] + tol for a in range(dim)):
+                continue
+            for a in range(dim):
+                top = self.intervals[a]
+                for plane, sign, index in ((lo[a], -1.0, node_lo[a]), (hi[a], 1.0, node_hi[a])):
+                    on_wall = index == 0 or (
+                        index == top and (self.closed or not self._vertical(a))
+                    )
+                    distance = abs(position[a] - plane)
+                    if not on_wall and distance <= tol:
+                        found.append((distance, tuple(sign if b == a else 0.0 for b in range(dim))))
+        return sorted(found)
 
     def node_range(self, axis: int) -> tuple[int, int]:
         """First and last node index (inclusive) of the outer box on `axis`."""
@@ -244,8 +303,55 @@ def _union_count(regions: list[list[NDArray[np.bool_]]]) -> int:
     return int((covered.any(axis=-1) * weight).sum())
 
 
+@dataclass(frozen=True)
+class _Solid:
+    """The obstacles on the sub-grid of their bounding box (array axes z slowest, x fastest)."""
+
+    start: tuple[int, ...]
+    """node index of the sub-grid's first node, per lattice axis"""
+    solid: NDArray[np.bool_]
+    surface: NDArray[np.bool_]
+    """solid nodes with a neighbour outside the solid: wall particles"""
+
+    def window(self, lat: Lattice, a: int) -> slice:
+        """The sub-grid's nodes among `lat.indices(a)`."""
+        first = self.start[a] - lat.node_range(a)[0]
+        return slice(first, first + self.solid.shape[lat.dimension - 1 - a])
+
+
+def _obstacles(case: Case, lat: Lattice) -> _Solid | None:
+    boxes = [lat.snap_box(b.min, b.max) for b in case.obstacles]
+    if not boxes:
+        return None
+    dim = lat.dimension
+    start = tuple(min(lo[a] for lo, _ in boxes) for a in range(dim))
+    stop = tuple(max(hi[a] for _, hi in boxes) for a in range(dim))
+    shape = tuple(stop[a] - start[a] + 1 for a in reversed(range(dim)))
+    solid = np.zeros(shape, dtype=bool)
+    for lo, hi in boxes:
+        solid[
+            tuple(slice(lo[a] - start[a], hi[a] - start[a] + 1) for a in reversed(range(dim)))
+        ] = True
+    padded = np.pad(solid, 1, constant_values=False)
+    inner = np.ones_like(solid)
+    for shift in np.ndindex(*(3,) * dim):
+        inner &= padded[tuple(slice(k, k + n) for k, n in zip(shift, shape, strict=True))]
+    return _Solid(start, solid, solid & ~inner)
+
+
+def _region(masks: Sequence[NDArray[np.bool_]], dim: int) -> NDArray[np.bool_]:
+    """The grid (z slowest) of the product of per-axis masks."""
+    out = np.ones([1] * dim, dtype=bool)
+    for a, m in enumerate(masks):
+        shape = [1] * dim
+        shape[dim - 1 - a] = len(m)
+        out = out & m.reshape(shape)
+    return out
+
+
 def count_particles(case: Case) -> Counts:
-    """Particle counts by kind of `build_tank(case)`, computed without building the particles."""
+    """Particle counts by kind of `build_tank(case)`, computed without building the particles
+    (obstacles: on the sub-grid of their bounding box only)."""
     lat = lattice_of(case)
     outer = tank_box = interior = 1
     for a in range(lat.dimension):
@@ -254,8 +360,26 @@ def count_particles(case: Case) -> Counts:
         tank_box *= lat.intervals[a] + 1
         ilo, ihi = lat.interior_range(a)
         interior *= max(0, ihi - ilo + 1)
-    fluid = _union_count(_fluid_axis_masks(case, lat))
-    return Counts(fluid=fluid, wall=tank_box - interior, dummy=outer - tank_box)
+    regions = _fluid_axis_masks(case, lat)
+    fluid = _union_count(regions)
+    wall, dummy = tank_box - interior, outer - tank_box
+    solid = _obstacles(case, lat)
+    if solid is not None:
+        dim = lat.dimension
+        windows = [solid.window(lat, a) for a in range(dim)]
+        in_fluid = np.zeros(solid.solid.shape, dtype=bool)
+        for masks in regions:
+            in_fluid |= _region([m[w] for m, w in zip(masks, windows, strict=True)], dim)
+        tank_interior = []
+        for a in range(dim):
+            idx = lat.indices(a)[windows[a]]
+            ilo, ihi = lat.interior_range(a)
+            tank_interior.append((idx >= ilo) & (idx <= ihi))
+        in_interior = _region(tank_interior, dim)
+        fluid -= int((in_fluid & solid.solid).sum())
+        wall += int((solid.surface & in_interior).sum())
+        dummy += int((solid.solid & ~solid.surface).sum())
+    return Counts(fluid=fluid, wall=wall, dummy=dummy)
 
 
 def build_tank(case: Case) -> Particles:
@@ -297,7 +421,17 @@ def build_tank(case: Case) -> Particles:
         for a, m in enumerate(masks):
             region = region & along(a, m)
         fluid |= region
-    selections = (fluid, in_tank & ~in_interior, ~in_tank)
+    wall = in_tank & ~in_interior
+    dummy = ~in_tank
+    solid = _obstacles(case, lat)
+    if solid is not None:
+        window = tuple(solid.window(lat, a) for a in reversed(range(dim)))
+        fluid[window] &= ~solid.solid
+        wall = wall.copy()
+        wall[window] |= solid.surface
+        dummy = dummy.copy()
+        dummy[window] |= solid.solid & ~solid.surface
+    selections = (fluid, wall, dummy)
 
     coords = [lat.coords(a) for a in range(dim)]
     parts, kinds = [], []

@@ -3,9 +3,10 @@
 Layout of results.h5 (SPEC §6):
 
 - `/case`: the resolved case as JSON text (attribute `file`: the case file's path).
-- `/probes/<name>/time` (s), `/probes/<name>/value` (Pa), `/probes/<name>/validity` (0..1):
-  resizable float64 datasets, appended as samples arrive. Group attributes: kind, position,
-  normal, radius, units, method.
+- `/probes/<name>/time` (s), `/probes/<name>/value` (Pa for pressure, m for elevation, N for a
+  3D force, N/m for a 2D force), `/probes/<name>/validity` (0..1): resizable float64 datasets,
+  appended as samples arrive. Group attributes: kind, units, method, and by kind position,
+  normal, radius (pressure), position, radius (elevation), wall (force).
 - `/run`: attributes version, git_commit, threads, wall_time_s, steps, status ("running", then
   "completed", "interrupted" or "failed: <message>"); datasets `step`, `time` and
   `pcg_iterations` with one row per chunk of the run loop (the core reports the PCG iterations
@@ -28,6 +29,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from rsmps._version import __version__
+from rsmps.case import probe_units
 
 if TYPE_CHECKING:
     from rsmps.case import Case
@@ -39,6 +41,19 @@ PRESSURE_METHOD = (
     "spacing inside the wall: about 1 when wetted (above 1 when compressed), 0 when dry."
 )
 """Description of the pressure probe stored with each probe (the core computes the average)."""
+
+ELEVATION_METHOD = (
+    "wave gauge on the vertical line at `position` (tank frame): the value, m, is the first height "
+    "above the bottom where the fluid fraction sum over fluid particles of W(r_j, radius) / n0 "
+    "along the line drops below 1/2, W the MPS kernel of seed eq. (2) with re = radius; raw, "
+    "unfiltered. validity = 1 when the gauge found the surface, 0 when it lost it."
+)
+FORCE_METHOD = (
+    "pressure force on the tank wall `wall`: sum over its wall particles of p_w l0^(D-1), "
+    "positive pushing outwards; N in 3D, N/m in 2D; raw, unfiltered. validity = 1."
+)
+METHODS = {"pressure": PRESSURE_METHOD, "elevation": ELEVATION_METHOD, "force": FORCE_METHOD}
+"""The method text stored with each probe, by kind (definitions of docs/core-api.md)."""
 
 _CHUNK_ROWS = 4096
 
@@ -117,17 +132,22 @@ class ResultsWriter:
         case_ds.attrs["file"] = str(self.case.path)
         probes = h5.create_group("probes")
         for p in self.case.probes:
+            units = probe_units(p.kind, self.case.dimension)
             g = probes.create_group(p.name)
             g.attrs["kind"] = p.kind
-            g.attrs["position"] = np.asarray(p.position)
-            g.attrs["normal"] = np.asarray(p.normal)
-            g.attrs["radius"] = p.radius
-            g.attrs["units"] = "Pa"
-            g.attrs["method"] = PRESSURE_METHOD
+            if p.kind == "force":
+                g.attrs["wall"] = str(p.wall)
+            else:
+                g.attrs["position"] = np.asarray(p.position)
+                g.attrs["radius"] = float(p.radius or 0.0)
+            if p.kind == "pressure":
+                g.attrs["normal"] = np.asarray(p.normal)
+            g.attrs["units"] = units
+            g.attrs["method"] = METHODS[p.kind]
             for name in ("time", "value", "validity"):
                 _appendable(g, name, np.float64)
             g["time"].attrs["units"] = "s"
-            g["value"].attrs["units"] = "Pa"
+            g["value"].attrs["units"] = units
             g["validity"].attrs["units"] = "1"
         run = h5.create_group("run")
         run.attrs["version"] = __version__
@@ -147,7 +167,10 @@ class ResultsWriter:
 
         self._csv_file = open(self.csv_path, "w", newline="", encoding="utf-8")  # noqa: SIM115
         self._csv = csv.writer(self._csv_file)
-        self._csv.writerow(["time [s]", *(f"{p.name} [Pa]" for p in self.case.probes)])
+        dim = self.case.dimension
+        self._csv.writerow(
+            ["time [s]", *(f"{p.name} [{probe_units(p.kind, dim)}]" for p in self.case.probes)]
+        )
         self._csv_file.flush()
 
     def append_probes(self, time: ArrayLike, value: ArrayLike, validity: ArrayLike) -> None:

@@ -124,7 +124,8 @@ def _sigint_deferred() -> Iterator[None]:
 def create_simulation(
     case: Case, particles: Particles, *, threads: int | None = None
 ) -> Simulation:
-    """A core `Simulation` at t = 0 with the particles at rest and the case's probes added."""
+    """A core `Simulation` at t = 0 with the particles at rest, the case's probes added and its
+    motion set."""
     ext = _extension()
     _set_threads(threads)
     with _solver_errors():
@@ -140,7 +141,19 @@ def create_simulation(
         except ValueError as e:
             raise CaseError(f"{case.path}: rejected by the solver core: {e}") from e
         for p in case.probes:
-            sim.add_pressure_probe(list(p.position), list(p.normal), p.radius)
+            if p.kind == "pressure":
+                assert p.radius is not None
+                sim.add_pressure_probe(list(p.position), list(p.normal), p.radius)
+            elif p.kind == "elevation":
+                assert p.radius is not None
+                sim.add_elevation_probe(list(p.position), p.radius)
+            else:
+                sim.add_force_probe(*p.axis_side(case.dimension))
+        if case.motion is not None:
+            try:
+                sim.set_motion(*case.motion.core_arguments())
+            except ValueError as e:
+                raise CaseError(f"{case.path}: [motion] rejected by the solver core: {e}") from e
         every_step = case.output.probe_rate * case.time.step >= 1.0 - 1e-9
         sim.set_probe_interval(0.0 if every_step else 1.0 / case.output.probe_rate)
     return sim
@@ -159,7 +172,8 @@ class Result:
     status: str
 
     def probe(self, name: str) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """(time s, value Pa) of probe `name`, read from results.h5."""
+        """(time s, value) of probe `name`, read from results.h5 (value in the probe's units:
+        Pa, m, N or N/m; see its `units` attribute)."""
         with h5py.File(self.results, "r") as f:
             probes = f["probes"]
             if name not in probes:
