@@ -266,7 +266,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
             "float",
             "s",
             0.0,
-            "time between particle snapshots, 0 = none (later version)",
+            "time between particle snapshots (particles.h5), 0 = none",
             NON_NEGATIVE,
         ),
     },

@@ -30,6 +30,7 @@ from rsmps.case import Case, load_case
 from rsmps.errors import CaseError, RsmpsError, SolverError
 from rsmps.geometry import Particles, build_tank
 from rsmps.output import ResultsWriter
+from rsmps.snapshots import SnapshotWriter
 
 if TYPE_CHECKING:
     from rsmps._rsmps import Simulation
@@ -223,10 +224,14 @@ def run(
     *,
     threads: int | None = None,
     progress: bool = True,
+    snapshot_after: float = 0.0,
 ) -> Result:
-    """Run `case` to its end time, writing results.h5 and probes.csv into `out_dir`.
+    """Run `case` to its end time, writing results.h5 and probes.csv into `out_dir`, and
+    particles.h5 when `output.snapshot_interval` > 0 (rsmps.snapshots).
 
     `threads`: rayon threads (see the module docstring). `progress`: a status line on stderr.
+    `snapshot_after`: s, no particle snapshot before this time (the study keeps only the last
+    period).
     Raises `CaseError`, `SolverError` (numerical trouble, with time, step, particle and value) or
     KeyboardInterrupt; the output written so far stays valid and records the status.
     """
@@ -237,8 +242,12 @@ def run(
     n_chunks = max(1, math.ceil(end / CHUNK_TIME - 1e-9))
     bar = _Progress(end, sys.stderr, progress)
     start = _time.perf_counter()
-    with ResultsWriter(out_dir, case, threads=effective_threads(threads)) as writer:
+    with (
+        ResultsWriter(out_dir, case, threads=effective_threads(threads)) as writer,
+        SnapshotWriter(out_dir, case, after=snapshot_after) as snapshots,
+    ):
         sim = create_simulation(case, build_tank(case), threads=threads)
+        snapshots.maybe_write(sim)
         initial = sim.stats()
         if "threads" in initial:  # the pool the core really uses
             writer.set_threads(int(initial["threads"]))
@@ -273,6 +282,8 @@ def run(
                     record()
                 raise
             last = record()
+            with _sigint_deferred():
+                snapshots.maybe_write(sim)
             bar.update(float(sim.time), writer.steps, last, writer.wall_time_s, final=i == n_chunks)
     return Result(
         out_dir=out_dir,
