@@ -1,4 +1,5 @@
-"""The command line: `rsmps run CASE.toml`, `rsmps info CASE.toml` (also `python -m rsmps`).
+"""The command line: `rsmps run CASE.toml`, `rsmps info CASE.toml`, `rsmps study CASE_DIR`,
+`rsmps plot RUN_DIR` (also `python -m rsmps`).
 
 Exit codes: 0 success; 2 bad input or solver failure (one line `rsmps: error: ...` on stderr, no
 traceback); 130 interrupted by Ctrl-C.
@@ -41,7 +42,63 @@ def _parser() -> argparse.ArgumentParser:
     info.add_argument("case", type=Path, metavar="CASE.toml")
     info.add_argument("--spacing", type=float, metavar="L0", help="override particles.spacing, m")
     info.set_defaults(func=_info)
+
+    study = sub.add_parser(
+        "study", help="run every case file of a folder (resumable), then draw the figures"
+    )
+    study.add_argument("case_dir", type=Path, metavar="CASE_DIR")
+    study.add_argument(
+        "--out", type=Path, metavar="DIR", help="output folder (default: runs/study-<dirname>)"
+    )
+    study.add_argument("--spacing", type=float, metavar="L0", help="override particles.spacing, m")
+    study.add_argument("--end", type=float, metavar="T", help="override time.end, s")
+    study.add_argument("--threads", type=int, metavar="N", help="solver threads (default: all)")
+    study.add_argument(
+        "--only", nargs="+", metavar="NAME", help="run only these cases (file stems)"
+    )
+    study.add_argument(
+        "--snapshot-interval",
+        type=float,
+        metavar="S",
+        help="s between particle snapshots for every case, 0 = none (default: the case's, "
+        "or 0.02 where it has none)",
+    )
+    study.add_argument("--no-plots", action="store_true", help="run only, draw no figures")
+    study.set_defaults(func=_study)
+
+    plot = sub.add_parser("plot", help="draw the figures of a run directory into RUN_DIR/plots")
+    plot.add_argument("run_dir", type=Path, metavar="RUN_DIR")
+    plot.set_defaults(func=_plot)
     return parser
+
+
+def _study(args: argparse.Namespace) -> int:
+    from rsmps.study import study
+
+    result = study(
+        args.case_dir,
+        args.out,
+        spacing=args.spacing,
+        end=args.end,
+        threads=args.threads,
+        only=args.only,
+        snapshot_interval=args.snapshot_interval,
+        plots=not args.no_plots,
+    )
+    print(
+        f"rsmps: study: {len(result.ran)} run, {len(result.skipped)} skipped (completed earlier); "
+        f"results in {result.out_dir}",
+        file=sys.stderr,
+    )
+    return 0
+
+
+def _plot(args: argparse.Namespace) -> int:
+    from rsmps.plots import plot_run
+
+    for path in plot_run(args.run_dir):
+        print(path)
+    return 0
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -172,7 +229,7 @@ def _one_line(e: BaseException) -> str:
 
 
 def _end_progress_line(args: argparse.Namespace) -> None:
-    if args.command == "run" and sys.stderr.isatty():
+    if args.command in ("run", "study") and sys.stderr.isatty():
         print(file=sys.stderr)
 
 

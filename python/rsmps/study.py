@@ -1,0 +1,192 @@
+"""A study: every case file of a folder run into `OUT/<stem>/`, then the figures in `OUT/plots/`.
+
+`rsmps study CASE_DIR [--spacing L0] [--end T] [--out DIR] [--threads N] [--only NAME ...]`.
+
+- The case files (`*.toml` directly in CASE_DIR, sorted by name; `--only` keeps those whose stem
+  is given) are all loaded and validated first, so a bad file stops the study before any run.
+- Snapshots for the free-surface figures: a case whose `output.snapshot_interval` is 0 gets
+  `DEFAULT_SNAPSHOT_INTERVAL` (`--snapshot-interval S` sets it for every case; 0 = none), and
+  snapshots are kept for the last excitation period only (plus two intervals), where the
+  figures look for the pressure peaks (at the seed's l0 = 5 mm one snapshot is ~9 MB).
+- Resume: a case is skipped when `OUT/<stem>/results.h5` has status "completed" for the same
+  resolved case (the /case JSON) and, if snapshots are wanted, particles.h5 exists; anything
+  else is run again from t = 0.
+- A case failing with a SolverError does not stop the others; the study then ends with a
+  StudyError naming the failed cases (after drawing the figures of the completed ones).
+- Figures (rsmps.plots): per case `<stem>_pressure.png`, `<stem>_elevation.png`,
+  `<stem>_snapshots.png`; for the sway + surge cases `phase_<probe>.png`.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import h5py
+
+from rsmps.case import Case, load_case
+from rsmps.errors import CaseError, RsmpsError, SolverError
+from rsmps.snapshots import FILE_NAME as PARTICLES_FILE
+
+DEFAULT_SNAPSHOT_INTERVAL = 0.02
+"""s between snapshots for a case that sets none (0.02 s is ~1/54 of the seed's period)."""
+
+
+class StudyError(RsmpsError):
+    """Some cases of a study failed (the others completed)."""
+
+
+@dataclass
+class StudyResult:
+    out_dir: Path
+    ran: list[str] = field(default_factory=list)
+    """stems run now"""
+    skipped: list[str] = field(default_factory=list)
+    """stems completed earlier for the same case"""
+    failed: dict[str, str] = field(default_factory=dict)
+    """stem -> error message"""
+    plots: list[Path] = field(default_factory=list)
+
+
+def case_files(case_dir: str | Path, only: list[str] | None = None) -> list[Path]:
+    """The case files of `case_dir`, sorted, filtered by stem; CaseError if there are none."""
+    case_dir = Path(case_dir)
+    if not case_dir.is_dir():
+        raise CaseError(f"{case_dir}: not a folder of case files")
+    files = sorted(case_dir.glob("*.toml"))
+    if not files:
+        raise CaseError(f"{case_dir}: no case files (*.toml) in the folder")
+    if only:
+        stems = {f.stem for f in files}
+        unknown = [n for n in only if n not in stems]
+        if unknown:
+            raise CaseError(
+                f"{case_dir}: --only {', '.join(unknown)}: no such case; cases: "
+                f"{', '.join(sorted(stems))}"
+            )
+        files = [f for f in files if f.stem in set(only)]
+    return files
+
+
+def default_out_dir(case_dir: str | Path) -> Path:
+    return Path("runs") / f"study-{Path(case_dir).resolve().name}"
+
+
+def snapshot_after(case: Case) -> float:
+    """s: the start of the snapshot window, the last excitation period plus two intervals
+    (0 without harmonic motion: snapshots over the whole run)."""
+    from rsmps.plots import excitation_period
+
+    period = excitation_period(json.loads(case.to_json()))
+    if period is None:
+        return 0.0
+    return max(0.0, case.time.end - period - 2.0 * case.output.snapshot_interval)
+
+
+def completed_earlier(run_dir: Path, case: Case) -> bool:
+    """Whether `run_dir` holds a completed run of exactly `case` (and its snapshots, if any)."""
+    path = run_dir / "results.h5"
+    if not path.is_file():
+        return False
+    try:
+        with h5py.File(path, "r") as f:
+            if str(f["run"].attrs.get("status", "")) != "completed":
+                return False
+            stored = json.loads(f["case"].asstr()[()])
+    except (OSError, KeyError, ValueError):
+        return False
+    if stored != json.loads(case.to_json()):
+        return False
+    return case.output.snapshot_interval == 0 or (run_dir / PARTICLES_FILE).is_file()
+
+
+def _say(text: str, progress: bool) -> None:
+    if progress:
+        print(f"rsmps: study: {text}", file=sys.stderr, flush=True)
+
+
+def study(
+    case_dir: str | Path,
+    out_dir: str | Path | None = None,
+    *,
+    spacing: float | None = None,
+    end: float | None = None,
+    threads: int | None = None,
+    only: list[str] | None = None,
+    snapshot_interval: float | None = None,
+    plots: bool = True,
+    progress: bool = True,
+) -> StudyResult:
+    """Run every case of `case_dir` into `out_dir/<stem>` (default runs/study-<dirname>),
+    skipping those completed earlier, then draw the figures into `out_dir/plots` (module
+    docstring). Raises CaseError before any run, PlotError when matplotlib is missing (checked
+    before any run), StudyError when some cases failed."""
+    from rsmps.run import run
+
+    files = case_files(case_dir, only)
+    out = Path(out_dir) if out_dir is not None else default_out_dir(case_dir)
+    if snapshot_interval is not None and snapshot_interval < 0:
+        raise CaseError(f"--snapshot-interval {snapshot_interval:g}: must be >= 0 s")
+    if plots:
+        from rsmps.plots import pyplot
+
+        pyplot()
+    cases: dict[str, Case] = {}
+    for f in files:
+        case = load_case(f, spacing=spacing, end=end)
+        interval = snapshot_interval
+        if interval is None and case.output.snapshot_interval == 0:
+            interval = DEFAULT_SNAPSHOT_INTERVAL
+        if interval is not None:
+            case = load_case(
+                f, spacing=spacing, end=end, set={"output.snapshot_interval": interval}
+            )
+        cases[f.stem] = case
+
+    result = StudyResult(out_dir=out)
+    for i, (stem, case) in enumerate(cases.items(), start=1):
+        run_dir = out / stem
+        if completed_earlier(run_dir, case):
+            _say(f"[{i}/{len(cases)}] {stem}: completed earlier, skipped", progress)
+            result.skipped.append(stem)
+            continue
+        _say(f"[{i}/{len(cases)}] {stem}: {case.name}", progress)
+        try:
+            r = run(
+                case,
+                run_dir,
+                threads=threads,
+                progress=progress,
+                snapshot_after=snapshot_after(case),
+            )
+        except SolverError as e:
+            _say(f"[{i}/{len(cases)}] {stem}: failed: {e}", progress)
+            result.failed[stem] = " ".join(str(e).split())
+            continue
+        _say(f"[{i}/{len(cases)}] {stem}: {r.steps} steps in {r.wall_time:.1f} s", progress)
+        result.ran.append(stem)
+
+    if plots:
+        result.plots = draw(out, [s for s in cases if s not in result.failed])
+        _say(f"{len(result.plots)} figures in {out / 'plots'}", progress)
+    if result.failed:
+        names = ", ".join(f"{s} ({m})" for s, m in result.failed.items())
+        raise StudyError(f"{len(result.failed)} of {len(cases)} cases failed: {names}")
+    return result
+
+
+def draw(out_dir: str | Path, stems: list[str]) -> list[Path]:
+    """The study figures of the runs `out_dir/<stem>` into `out_dir/plots`."""
+    from rsmps.plots import load_run, plot_phase_overlays, plot_run
+
+    out = Path(out_dir)
+    plots_dir = out / "plots"
+    made: list[Path] = []
+    runs = {}
+    for stem in stems:
+        made += plot_run(out / stem, plots_dir, prefix=f"{stem}_")
+        runs[stem] = load_run(out / stem)
+    made += plot_phase_overlays(runs, plots_dir)
+    return made
