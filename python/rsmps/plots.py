@@ -37,6 +37,9 @@ from rsmps.snapshots import Snapshot, nearest_snapshot
 MATPLOTLIB_HINT = "matplotlib is needed for plots: pip install matplotlib"
 PEAK_SEPARATION = 0.15
 """Two peaks picked for the snapshots are at least this fraction of a period apart."""
+PEAK_SMOOTHING = 0.01
+"""s: the peaks are picked on a running mean over this time, so a one-sample spike of the raw
+(noisy) MPS pressure does not win over a real impact; the plots show the raw record."""
 
 
 class PlotError(RsmpsError):
@@ -145,7 +148,7 @@ def pressure_peaks(
 ) -> list[float]:
     """Times (s) of the `n` largest local maxima of `value` in the last `period` of the record
     (the whole record when `period` is None or longer), at least PEAK_SEPARATION periods apart,
-    in time order."""
+    in time order. Picked on a running mean over PEAK_SMOOTHING."""
     if len(time) < 3:
         return []
     start = time[-1] - period if period is not None else time[0]
@@ -153,6 +156,10 @@ def pressure_peaks(
     t, v = time[sel], value[sel]
     if len(t) < 3:
         return []
+    dt = float(np.median(np.diff(t)))
+    width = max(1, int(round(PEAK_SMOOTHING / dt))) if dt > 0 else 1
+    if width > 1 and len(v) > width:
+        v = np.convolve(v, np.ones(width) / width, mode="same")
     inner = np.nonzero((v[1:-1] > v[:-2]) & (v[1:-1] >= v[2:]))[0] + 1
     order = inner[np.argsort(v[inner], kind="stable")[::-1]]
     gap = PEAK_SEPARATION * (period if period is not None else t[-1] - t[0])
