@@ -31,25 +31,11 @@ enum Inner {
     D3(rsmps::Simulation<3>),
 }
 
-/// Runs `$body` with `$s` bound to the simulation of either dimension, `$D` its dimension.
+/// Runs `$body` with `$s` bound to the simulation of either dimension (`$inner` is `&self.inner`
+/// or `&mut self.inner`), `$D` its dimension.
 macro_rules! with_sim {
-    ($self:expr, $s:ident, $D:ident => $body:expr) => {
-        match &$self.inner {
-            Inner::D2($s) => {
-                const $D: usize = 2;
-                $body
-            }
-            Inner::D3($s) => {
-                const $D: usize = 3;
-                $body
-            }
-        }
-    };
-}
-
-macro_rules! with_sim_mut {
-    ($self:expr, $s:ident, $D:ident => $body:expr) => {
-        match &mut $self.inner {
+    ($inner:expr, $s:ident, $D:ident => $body:expr) => {
+        match $inner {
             Inner::D2($s) => {
                 const $D: usize = 2;
                 $body
@@ -335,37 +321,37 @@ impl Simulation {
 
     #[getter]
     fn dimension(&self) -> usize {
-        with_sim!(self, _s, D => D)
+        with_sim!(&self.inner, _s, D => D)
     }
 
     #[getter]
     fn n_particles(&self) -> usize {
-        with_sim!(self, s, _D => s.len())
+        with_sim!(&self.inner, s, _D => s.len())
     }
 
     #[getter]
     fn time(&self) -> f64 {
-        with_sim!(self, s, _D => s.time())
+        with_sim!(&self.inner, s, _D => s.time())
     }
 
     #[getter]
     fn step_count(&self) -> u64 {
-        with_sim!(self, s, _D => s.step_count())
+        with_sim!(&self.inner, s, _D => s.step_count())
     }
 
     #[getter]
     fn n0(&self) -> f64 {
-        with_sim!(self, s, _D => s.constants().n0)
+        with_sim!(&self.inner, s, _D => s.constants().n0)
     }
 
     #[getter]
     fn n0_laplacian(&self) -> f64 {
-        with_sim!(self, s, _D => s.constants().n0_laplacian)
+        with_sim!(&self.inner, s, _D => s.constants().n0_laplacian)
     }
 
     #[getter]
     fn lambda_laplacian(&self) -> f64 {
-        with_sim!(self, s, _D => s.constants().lambda)
+        with_sim!(&self.inner, s, _D => s.constants().lambda)
     }
 
     /// Adds a wall pressure sensor at `position` with inward `normal` and sensing `radius` (m).
@@ -375,7 +361,7 @@ impl Simulation {
         normal: Vec<f64>,
         radius: f64,
     ) -> PyResult<usize> {
-        with_sim_mut!(self, s, D => {
+        with_sim!(&mut self.inner, s, D => {
             let x = vector::<D>("position", &position)?;
             let n = vector::<D>("normal", &normal)?;
             s.add_pressure_probe(x, n, radius).map_err(to_py)
@@ -384,12 +370,12 @@ impl Simulation {
 
     /// Wave gauge on the vertical line through `position` (x in 2D, (x, y) in 3D), m.
     fn add_elevation_probe(&mut self, position: Vec<f64>, radius: f64) -> PyResult<usize> {
-        with_sim_mut!(self, s, _D => s.add_elevation_probe(&position, radius).map_err(to_py))
+        with_sim!(&mut self.inner, s, _D => s.add_elevation_probe(&position, radius).map_err(to_py))
     }
 
     /// Pressure force on the wall plane at the low (side = -1) or high (+1) end of `axis`.
     fn add_force_probe(&mut self, axis: usize, side: i32) -> PyResult<usize> {
-        with_sim_mut!(self, s, _D => s.add_force_probe(axis, side).map_err(to_py))
+        with_sim!(&mut self.inner, s, _D => s.add_force_probe(axis, side).map_err(to_py))
     }
 
     /// Sets the tank motion: harmonics (list of dicts: dof, amplitude, omega, phase, ramp; SI and
@@ -402,13 +388,13 @@ impl Simulation {
         pivot: Vec<f64>,
     ) -> PyResult<()> {
         let motion = motion_from(&harmonics, table.as_ref(), &pivot, self.dimension())?;
-        with_sim_mut!(self, s, _D => s.set_motion(motion).map_err(to_py))
+        with_sim!(&mut self.inner, s, _D => s.set_motion(motion).map_err(to_py))
     }
 
     /// The tank kinematics at `t` (s): position, velocity, acceleration of the pivot (inertial),
     /// angles (roll, pitch, yaw), omega and alpha (tank axes), rotation (tank → inertial).
     fn motion_state<'py>(&self, py: Python<'py>, t: f64) -> PyResult<Bound<'py, PyDict>> {
-        let k: Kinematics = with_sim!(self, s, _D => s.motion_state(t).map_err(to_py)?);
+        let k: Kinematics = with_sim!(&self.inner, s, _D => s.motion_state(t).map_err(to_py)?);
         let d = PyDict::new(py);
         let v = |x: nalgebra::Vector3<f64>| x.iter().copied().collect::<Vec<f64>>();
         d.set_item("position", v(k.position))?;
@@ -426,14 +412,14 @@ impl Simulation {
 
     /// Seconds between probe samples; 0 samples every step.
     fn set_probe_interval(&mut self, interval: f64) -> PyResult<()> {
-        with_sim_mut!(self, s, _D => s.set_probe_interval(interval).map_err(to_py))
+        with_sim!(&mut self.inner, s, _D => s.set_probe_interval(interval).map_err(to_py))
     }
 
     /// Steps until the simulated time reaches `t` (s). Releases the GIL; Ctrl-C raises
     /// KeyboardInterrupt between steps.
     fn advance_to(&mut self, py: Python<'_>, t: f64) -> PyResult<()> {
         loop {
-            let done = with_sim_mut!(self, s, _D => {
+            let done = with_sim!(&mut self.inner, s, _D => {
                 let dt = s.params().time_step;
                 if s.time() >= t - 0.5 * dt {
                     true
@@ -455,7 +441,7 @@ impl Simulation {
 
     /// One time step.
     fn step(&mut self, py: Python<'_>) -> PyResult<()> {
-        with_sim_mut!(self, s, _D => py.detach(|| s.step().map(|_| ())).map_err(to_py))
+        with_sim!(&mut self.inner, s, _D => py.detach(|| s.step().map(|_| ())).map_err(to_py))
     }
 
     /// `(time (K,), value (K, M) in Pa, validity (K, M))`; empties the buffer.
@@ -468,7 +454,7 @@ impl Simulation {
         Bound<'py, PyArray2<f64>>,
         Bound<'py, PyArray2<f64>>,
     ) {
-        with_sim_mut!(self, s, _D => {
+        with_sim!(&mut self.inner, s, _D => {
             let m = s.probe_count();
             let (t, v, q) = s.take_probe_samples();
             let k = t.len();
@@ -483,38 +469,38 @@ impl Simulation {
 
     #[getter]
     fn positions<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        with_sim!(self, s, D => array2::<D>(py, &s.positions()))
+        with_sim!(&self.inner, s, D => array2::<D>(py, &s.positions()))
     }
 
     #[getter]
     fn velocities<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        with_sim!(self, s, D => array2::<D>(py, &s.velocities()))
+        with_sim!(&self.inner, s, D => array2::<D>(py, &s.velocities()))
     }
 
     #[getter]
     fn pressures<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        with_sim!(self, s, _D => s.pressure().into_pyarray(py))
+        with_sim!(&self.inner, s, _D => s.pressure().into_pyarray(py))
     }
 
     #[getter]
     fn kind<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<u8>> {
-        with_sim!(self, s, _D => s.kind().iter().map(|k| *k as u8).collect::<Vec<_>>().into_pyarray(py))
+        with_sim!(&self.inner, s, _D => s.kind().iter().map(|k| *k as u8).collect::<Vec<_>>().into_pyarray(py))
     }
 
     #[getter]
     fn free_surface<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<bool>> {
-        with_sim!(self, s, _D => s.free_surface().into_pyarray(py))
+        with_sim!(&self.inner, s, _D => s.free_surface().into_pyarray(py))
     }
 
     #[getter]
     fn number_density<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        with_sim!(self, s, _D => s.number_density().into_pyarray(py))
+        with_sim!(&self.inner, s, _D => s.number_density().into_pyarray(py))
     }
 
     /// What the last step did: PCG iterations and residual, unknowns, surface and enclosed
     /// particles, Courant number, seconds per phase.
     fn last_step_stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        with_sim!(self, s, _D => {
+        with_sim!(&self.inner, s, _D => {
             let l = s.last_step();
             let d = PyDict::new(py);
             d.set_item("pcg_iterations", l.pcg_iterations)?;
@@ -534,7 +520,7 @@ impl Simulation {
 
     /// Totals over the run: steps, PCG iterations, seconds per phase.
     fn stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        with_sim!(self, s, _D => {
+        with_sim!(&self.inner, s, _D => {
             let st = s.stats();
             let d = PyDict::new(py);
             d.set_item("steps", st.steps)?;
