@@ -287,8 +287,8 @@ def _top_view(fig: Any, ax: Any, s: Snapshot, size: list[float]) -> None:
         c=surf[order, 2],
         s=5,
         cmap="coolwarm",
-        vmin=0.0,
-        vmax=size[2],
+        vmin=float(np.percentile(surf[:, 2], 1)),
+        vmax=float(np.percentile(surf[:, 2], 99)),
         linewidths=0,
     )
     fig.colorbar(sc, ax=ax, label="surface height z [m]")
