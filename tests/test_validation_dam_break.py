@@ -84,3 +84,14 @@ def test_dam_break_front_against_martin_moyce(tmp_path: Path) -> None:
 
     assert errors[best] <= 0.03, f"front RMS error {errors[best]:.2%} after the best delay"
     assert 0.0 < delays[best] < DELAY_MAX, "the best delay must lie inside the search range"
+
+
+def test_dam_break_demo_splash_does_not_leave_the_domain(tmp_path: Path) -> None:
+    """Regression: the demo case stopped at t = 0.554 s when a lone particle splashed to 0.8 m,
+    above the open tank's domain (then 2 H); the domain now reaches 4 H."""
+    case = rsmps.load_case(ROOT / "cases" / "dam_break_2d.toml")
+    result = rsmps.run(case, tmp_path / "run", progress=False)
+    t, p = result.probe("R1")
+    assert result.status == "completed"
+    assert t[-1] >= case.time.end - case.time.step
+    assert np.isfinite(p).all() and p.max() > 0.0

@@ -184,13 +184,14 @@ class Lattice:
     def domain(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """The box the particles must stay in, m: the outer extent plus half a spacing.
 
-        An open tank's box reaches twice the tank height, so splashes above the side walls do
-        not stop the run.
+        An open tank's box reaches four times the tank height, so splashes above the side walls
+        do not stop the run (the 2D dam break shoots a lone particle to 0.8 m, twice its tank's
+        height, at t = 0.55 s; a particle that still leaves the box stops the run).
         """
         lo = np.array([self._coord(a, self.node_range(a)[0]) for a in range(self.dimension)])
         hi = np.array([self._coord(a, self.node_range(a)[1]) for a in range(self.dimension)])
         if not self.closed:
-            hi[-1] = max(hi[-1], 2.0 * self.size[-1])
+            hi[-1] = max(hi[-1], 4.0 * self.size[-1])
         return lo - 0.5 * self.spacing, hi + 0.5 * self.spacing
 
     def walls_near(
