@@ -23,7 +23,8 @@ from rsmps.geometry import build_tank
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="rsmps", description="MPS liquid-sloshing solver (see SPEC §6 for the case file)."
+        prog="rsmps",
+        description="MPS liquid-sloshing solver. Case files: see README.md and cases/*.toml.",
     )
     parser.add_argument("--version", action="version", version=f"rsmps {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
