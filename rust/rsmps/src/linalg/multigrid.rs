@@ -46,6 +46,8 @@ struct Level<const D: usize> {
     /// Next level's aggregates: `members[start[I]..start[I+1]]` are the nodes of `I`.
     start: Vec<usize>,
     members: Vec<u32>,
+    /// Scratch of the counting sort that fills `members`.
+    fill: Vec<usize>,
     b: Vec<f64>,
     x: Vec<f64>,
     r: Vec<f64>,
@@ -230,10 +232,11 @@ fn aggregate<const D: usize>(fine: &mut Level<D>, coarse: &mut Level<D>, cell_ma
         fine.start[i + 1] += fine.start[i];
     }
     fine.members.resize(fine.agg.len(), 0);
-    let mut fill = fine.start.clone();
+    fine.fill.clear();
+    fine.fill.extend_from_slice(&fine.start);
     for (i, &g) in fine.agg.iter().enumerate() {
-        fine.members[fill[g as usize]] = i as u32;
-        fill[g as usize] += 1;
+        fine.members[fine.fill[g as usize]] = i as u32;
+        fine.fill[g as usize] += 1;
     }
 }
 
