@@ -47,8 +47,9 @@ pub struct PressureSystem<const D: usize> {
     pub rhs: Vec<f64>,
     /// Solution (and warm-start guess), Pa.
     pub x: Vec<f64>,
-    /// Lattice coordinates of each row for the multigrid.
-    pub coords: Vec<[u32; D]>,
+    /// Lattice coordinates of each row for the multigrid: per axis twice the signed offset, in
+    /// cells of `l0`, of the particle's cell from the centre of the domain.
+    pub coords: Vec<[i32; D]>,
     /// Rows of enclosed bodies in the last assembly.
     pub enclosed: usize,
     counts: Vec<u32>,
@@ -62,7 +63,8 @@ impl<const D: usize> PressureSystem<D> {
     }
 
     /// Assembles the PPE at the current positions. `surface`, `number_density`, `divergence` and
-    /// `previous` (pressure, Pa) are per particle; `origin` and `l0` define the lattice cells.
+    /// `previous` (pressure, Pa) are per particle; the domain and `l0` define the lattice cells
+    /// (particles of the initial lattice sit at cell centres).
     #[allow(clippy::too_many_arguments)]
     pub fn assemble(
         &mut self,
@@ -72,9 +74,10 @@ impl<const D: usize> PressureSystem<D> {
         divergence: &[f64],
         previous: &[f64],
         k: PpeCoefficients,
-        origin: Vector<D>,
+        domain: (Vector<D>, Vector<D>),
         l0: f64,
     ) {
+        let (origin, cells) = (domain.0, (domain.1 - domain.0) / l0);
         let n = p.len();
         // Unknowns: fluid and wall particles off the surface, in particle order.
         self.row_of.resize(n, u32::MAX);
@@ -155,7 +158,9 @@ impl<const D: usize> PressureSystem<D> {
                 *x = previous[i];
                 let xi = p.positions[i];
                 for d in 0..D {
-                    coord[d] = ((xi[d] - origin[d]) / l0 + 0.5).floor().max(0.0) as u32;
+                    let n = cells[d].round().max(1.0);
+                    let c = ((xi[d] - origin[d]) / l0).floor().clamp(0.0, n - 1.0);
+                    coord[d] = (2.0 * c - (n - 1.0)) as i32;
                 }
             });
         self.treat_enclosed(k, previous);

@@ -1,12 +1,17 @@
 //! Aggregation multigrid on the particle lattice, used as the PCG preconditioner.
 //!
-//! Every unknown sits at a particle; its integer lattice cell `floor((x − origin)/l0)` is its
-//! level-0 coordinate. Level `k+1` aggregates the nodes of level `k` whose coordinates agree after
-//! halving (`c >> 1`): `2^D` particles per aggregate on an undisturbed lattice. Interpolation is
-//! piecewise constant, so the Galerkin coarse matrix `Pᵀ A P` is the sum of the fine entries
-//! between two aggregates and stays symmetric positive definite. One application is a V-cycle
-//! with damped-Jacobi smoothing (symmetric, as CG needs) and a dense Cholesky solve on the
-//! coarsest level. Every loop is a gather, so the result does not depend on the thread count.
+//! Every unknown sits at a particle; its level-0 coordinate is its lattice cell, written per axis
+//! as twice the signed offset `T` from the centre of the domain (even on a lattice with a node at
+//! the centre, odd on one without). Level `k+1` aggregates the nodes of level `k` in pairs
+//! counted outward from the centre, the centre node (if any) alone. The
+//! hierarchy is therefore mirror-symmetric about every centre plane, as the tank is, so a
+//! y-mirrored flow sees a mirrored preconditioner (aggregating from one side seeded mirror
+//! differences at the PCG tolerance that the flow then amplified). About `2^D` particles per
+//! aggregate on an undisturbed lattice. Interpolation is piecewise constant, so the Galerkin
+//! coarse matrix `Pᵀ A P` is the sum of the fine entries between two aggregates and stays
+//! symmetric positive definite. One application is a V-cycle with damped-Jacobi smoothing
+//! (symmetric, as CG needs) and a dense Cholesky solve on the coarsest level. Every loop is a
+//! gather, so the result does not depend on the thread count.
 
 use super::csr::CsrMatrix;
 use super::dense::Cholesky;
@@ -40,7 +45,8 @@ struct Level<const D: usize> {
     /// This level's matrix (level 0 uses the caller's).
     a: CsrMatrix,
     inv_diag: Vec<f64>,
-    coords: Vec<[u32; D]>,
+    /// Doubled signed offsets from the centre (see the module docs).
+    coords: Vec<[i32; D]>,
     /// node → aggregate on the next level.
     agg: Vec<u32>,
     /// Next level's aggregates: `members[start[I]..start[I+1]]` are the nodes of `I`.
@@ -78,9 +84,10 @@ impl<const D: usize> Multigrid<D> {
         (0..self.n_levels).map(|k| self.levels[k].x.len()).collect()
     }
 
-    /// Builds the hierarchy for `a` whose unknown `i` has lattice coordinates `coords[i]`.
-    /// `reach` bounds the coupling distance of `a` in lattice units (the Laplacian radius / l0).
-    pub fn setup(&mut self, a: &CsrMatrix, coords: &[[u32; D]], reach: f64) {
+    /// Builds the hierarchy for `a` whose unknown `i` has lattice coordinates `coords[i]`
+    /// (doubled signed offsets from the centre, see the module docs). `reach` bounds the coupling
+    /// distance of `a` in lattice units (the Laplacian radius / l0).
+    pub fn setup(&mut self, a: &CsrMatrix, coords: &[[i32; D]], reach: f64) {
         assert_eq!(coords.len(), a.n(), "multigrid: one coordinate per unknown");
         if self.levels.is_empty() {
             self.levels.push(Level::default());
@@ -96,14 +103,16 @@ impl<const D: usize> Multigrid<D> {
             }
         }
         let mut k = 0;
-        let mut scale = 1.0;
+        // Largest coordinate offset (in this level's node spacing) between coupled nodes: the
+        // reach plus one for particles displaced from their lattice node, then at most
+        // `⌊r/2⌋ + 1` on the next level.
+        let mut r = reach.floor() as i64 + 1;
         while k + 1 < MAX_LEVELS {
             let n = self.levels[k].coords.len();
             if n <= COARSEST {
                 break;
             }
-            scale *= 2.0;
-            let r = (reach / scale).floor() as i64 + 1;
+            r = r / 2 + 1;
             if self.levels.len() < k + 2 {
                 self.levels.push(Level::default());
             }
@@ -178,20 +187,33 @@ fn invert(d: &mut [f64]) {
         .for_each(|v| *v = if *v > 0.0 { 1.0 / *v } else { 0.0 });
 }
 
-/// Groups the nodes of `fine` by halved coordinates into the nodes of `coarse` (numbered in
-/// cell order), filling `fine.agg`, `fine.start`, `fine.members` and `coarse.coords`.
+/// Aggregate of a node at doubled offset `t` from the centre, again as a doubled offset of the
+/// same parity: pairs counted outward from the centre, the centre node (even `t`) alone.
+fn coarse_coordinate(t: i32) -> i32 {
+    t.signum() * (2 * ((t.abs() + 3) / 4) - t.abs() % 2)
+}
+
+/// Groups the nodes of `fine` into the nodes of `coarse` (numbered in cell order), filling
+/// `fine.agg`, `fine.start`, `fine.members` and `coarse.coords`.
 fn aggregate<const D: usize>(fine: &mut Level<D>, coarse: &mut Level<D>, cell_map: &mut Vec<u32>) {
-    let mut dims = [1usize; D];
+    let mut lo = [i32::MAX; D];
+    let mut hi = [i32::MIN; D];
     for c in &fine.coords {
         for d in 0..D {
-            dims[d] = dims[d].max((c[d] >> 1) as usize + 1);
+            let g = coarse_coordinate(c[d]);
+            lo[d] = lo[d].min(g);
+            hi[d] = hi[d].max(g);
         }
     }
+    let mut dims = [1usize; D];
+    for d in 0..D {
+        dims[d] = ((hi[d] - lo[d]) / 2 + 1) as usize;
+    }
     let cells: usize = dims.iter().product();
-    let linear = |c: &[u32; D]| {
+    let linear = |c: &[i32; D]| {
         let mut idx = 0usize;
         for d in 0..D {
-            idx = idx * dims[d] + (c[d] >> 1) as usize;
+            idx = idx * dims[d] + ((coarse_coordinate(c[d]) - lo[d]) / 2) as usize;
         }
         idx
     };
@@ -206,10 +228,10 @@ fn aggregate<const D: usize>(fine: &mut Level<D>, coarse: &mut Level<D>, cell_ma
         if *slot == 0 {
             *slot = next;
             next += 1;
-            let mut c = [0u32; D];
+            let mut c = [0i32; D];
             let mut rest = idx;
             for d in (0..D).rev() {
-                c[d] = (rest % dims[d]) as u32;
+                c[d] = lo[d] + 2 * (rest % dims[d]) as i32;
                 rest /= dims[d];
             }
             coarse.coords.push(c);
@@ -258,7 +280,7 @@ impl Window {
 }
 
 /// Coarse matrix `Pᵀ A P`: row `I` sums the fine rows of its members, columns merged by
-/// aggregate through a window indexed by the coordinate offset (in `[-r, r]^D`).
+/// aggregate through a window indexed by the coordinate offset (in `[-r, r]^D` node spacings).
 fn galerkin<const D: usize>(a: &CsrMatrix, fine: &Level<D>, coarse: &mut Level<D>, r: i64) {
     let nc = coarse.coords.len();
     let width = (2 * r + 1) as usize;
@@ -273,7 +295,7 @@ fn galerkin<const D: usize>(a: &CsrMatrix, fine: &Level<D>, coarse: &mut Level<D
                 let other = coords[cj as usize];
                 let mut slot = 0usize;
                 for d in 0..D {
-                    let off = other[d] as i64 - me[d] as i64 + r;
+                    let off = ((other[d] - me[d]) / 2) as i64 + r;
                     assert!(
                         (0..width as i64).contains(&off),
                         "multigrid: coupling beyond the aggregation window"
@@ -410,7 +432,8 @@ mod tests {
     use crate::linalg::pcg::{Jacobi, Pcg, PcgParams};
 
     /// 3D 7-point Poisson matrix on an `n³` grid, Dirichlet on the top face only.
-    fn poisson(n: usize) -> (CsrMatrix, Vec<[u32; 3]>) {
+    /// Coordinates are doubled offsets from the centre, as the solver passes them.
+    fn poisson(n: usize) -> (CsrMatrix, Vec<[i32; 3]>) {
         let id = |i: usize, j: usize, k: usize| (i * n + j) * n + k;
         let mut m = CsrMatrix {
             row_ptr: vec![0],
@@ -420,7 +443,8 @@ mod tests {
         for i in 0..n {
             for j in 0..n {
                 for k in 0..n {
-                    coords.push([i as u32, j as u32, k as u32]);
+                    let t = |i: usize| 2 * i as i32 - (n as i32 - 1);
+                    coords.push([t(i), t(j), t(k)]);
                     let mut diag = 0.0;
                     let mut row = Vec::new();
                     for (di, dj, dk) in [
@@ -487,5 +511,52 @@ mod tests {
             .fold(0.0, f64::max);
         let scale = xj.iter().map(|v| v.abs()).fold(0.0, f64::max);
         assert!(err < 1e-7 * scale, "solutions differ by {err}");
+    }
+
+    #[test]
+    fn coarse_coordinates_pair_outward_from_the_centre() {
+        // With a centre node (even doubled offsets): {0}, {±2, ±4}, {±6, ±8}, ...
+        let even: Vec<i32> = [-8, -6, -4, -2, 0, 2, 4, 6, 8]
+            .map(coarse_coordinate)
+            .into();
+        assert_eq!(even, [-4, -4, -2, -2, 0, 2, 2, 4, 4]);
+        // Without one (odd offsets): {±1, ±3}, {±5, ±7}, ...
+        let odd: Vec<i32> = [-7, -5, -3, -1, 1, 3, 5, 7].map(coarse_coordinate).into();
+        assert_eq!(odd, [-3, -3, -1, -1, 1, 1, 3, 3]);
+    }
+
+    #[test]
+    fn preconditioner_of_a_mirror_symmetric_problem_is_mirror_symmetric() {
+        // 21 nodes per axis: a centre plane, which aggregating from one side cannot mirror.
+        let n = 21;
+        let (a, coords) = poisson(n);
+        let id = |i: usize, j: usize, k: usize| (i * n + j) * n + k;
+        let mut b = vec![0.0; a.n()];
+        for i in 0..n {
+            for j in 0..n {
+                for k in 0..n {
+                    let (x, y) = (i.min(n - 1 - i) as f64, j as f64);
+                    b[id(i, j, k)] = (0.3 * x + 0.1 * y * y - 0.05 * k as f64).sin();
+                }
+            }
+        }
+        let mut mg = Multigrid::<3>::new(MultigridParams::default());
+        mg.setup(&a, &coords, 1.0);
+        let mut z = vec![0.0; a.n()];
+        mg.apply(&a, &b, &mut z);
+        let scale = z.iter().map(|v| v.abs()).fold(0.0, f64::max);
+        let mut worst = 0.0f64;
+        for i in 0..n {
+            for j in 0..n {
+                for k in 0..n {
+                    worst = worst.max((z[id(i, j, k)] - z[id(n - 1 - i, j, k)]).abs());
+                }
+            }
+        }
+        assert!(scale > 0.0);
+        assert!(
+            worst <= 1e-12 * scale,
+            "mirror difference {worst:e} of {scale:e}"
+        );
     }
 }
