@@ -1,6 +1,7 @@
 """Tank motion validations with analytic answers (SPEC §5).
 
 - Constant horizontal acceleration a: the free surface settles at the slope atan(a/g).
+- A tank spinning about z at constant rate: paraboloid surface, rise Omega^2 R^2 / 2g within 10 %.
 - Free decay of the first sway mode: period 2 pi / w1, w1^2 = g k tanh(k h), within 3 %.
 - Forced small-amplitude sway off resonance: wall elevation within 15 % of linear theory.
 """
@@ -75,6 +76,69 @@ def test_constant_acceleration_tilts_the_surface(tmp_path: Path) -> None:
 
     save_plot(tmp_path / "constant_acceleration.png", draw)
     assert abs(angle / want - 1) <= 0.05
+
+
+SPINNING_TANK = """
+[case]
+name = "spinning tank"
+dimension = 3
+
+[tank]
+size = [0.2, 0.2, 0.25]
+closed = true
+
+[fluid]
+depth = 0.1
+
+[particles]
+spacing = 0.01
+
+[time]
+step = 1e-3
+end = 4.0
+"""
+
+
+def test_spinning_tank_surface_is_a_paraboloid(tmp_path: Path) -> None:
+    """Yaw at a constant 10 rad/s from t = 0, the water at rest in the tank (so already turning
+    as a rigid body, which inviscid spin-up from rest would never reach): the flat surface
+    adjusts to z = z0 + Omega^2 r^2 / 2g and oscillates about it. The time-averaged rise from the
+    axis to r = R (gauges at the centre and at R on the four axes) against Omega^2 R^2 / 2g."""
+    path = tmp_path / "spin.toml"
+    path.write_text(SPINNING_TANK, encoding="utf-8")
+    case = rsmps.load_case(path)
+    sim = create_simulation(case, build_tank(case))
+    g, omega, radius = case.fluid.gravity, 10.0, 0.08
+    t = np.arange(0.0, case.time.end + 0.5, 1e-3)
+    sim.set_motion([], {"time": t, "yaw": omega * t}, [0.0, 0.0, 0.0])
+    state = sim.motion_state(1.0)
+    assert np.allclose(state["omega"], [0.0, 0.0, omega]) and np.allclose(state["alpha"], 0.0)
+    lines = [[0.0, 0.0], [radius, 0.0], [-radius, 0.0], [0.0, radius], [0.0, -radius]]
+    for line in lines:
+        sim.add_elevation_probe(line, 1.2 * case.spacing)
+    sim.set_probe_interval(0.01)
+    sim.advance_to(case.time.end)
+    ts, eta, ok = sim.take_probe_samples()
+    late = ts >= case.time.end - 1.5
+    assert ok[late].all(), "every gauge must see the surface"
+    rise = eta[late, 1:].mean() - eta[late, 0].mean()
+    want = omega**2 * radius**2 / (2 * g)
+    spread = np.ptp(eta[late, 1:].mean(axis=0))
+    print(
+        f"\nspinning tank: rise to r = {radius} m {rise * 1e3:.2f} mm, Omega^2 R^2 / 2g ="
+        f" {want * 1e3:.2f} mm ({rise / want - 1:+.1%}); spread over the four gauges at R"
+        f" {spread * 1e3:.2f} mm"
+    )
+
+    def draw(ax):  # type: ignore[no-untyped-def]
+        ax.plot(ts, eta[:, 0], label="gauge on the axis")
+        ax.plot(ts, eta[:, 1:].mean(axis=1), label=f"mean of the gauges at r = {radius} m")
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel("elevation [m]")
+        ax.legend()
+
+    save_plot(tmp_path / "spinning_tank.png", draw)
+    assert abs(rise / want - 1) <= 0.10
 
 
 def sloshing_tank(  # type: ignore[no-untyped-def]

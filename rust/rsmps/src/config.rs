@@ -87,6 +87,9 @@ pub struct Params<const D: usize> {
     pub collision_distance: f64,
     /// Coefficient of restitution of the collision model: 0.2.
     pub collision_coefficient: f64,
+    /// Fluid particles closer than this (in l0) to the plane of their nearest wall particle are
+    /// put back at it, their velocity into the wall removed (see `wall_guard`): 0.5; 0 = off.
+    pub wall_clearance: f64,
     /// Set negative pressures to zero after the solve.
     pub clamp_negative_pressure: bool,
     /// Tolerance and iteration cap of the conjugate gradients.
@@ -118,6 +121,7 @@ impl<const D: usize> Params<D> {
             source_gamma: 0.01,
             collision_distance: 0.85,
             collision_coefficient: 0.2,
+            wall_clearance: 0.5,
             clamp_negative_pressure: true,
             pcg: PcgParams::default(),
             preconditioner: PreconditionerKind::Multigrid,
@@ -157,6 +161,7 @@ impl<const D: usize> Params<D> {
             ("source_gamma", self.source_gamma),
             ("collision_distance", self.collision_distance),
             ("collision_coefficient", self.collision_coefficient),
+            ("wall_clearance", self.wall_clearance),
             ("compressibility", self.compressibility),
             ("surface_alpha", self.surface_alpha),
         ];
@@ -190,6 +195,13 @@ impl<const D: usize> Params<D> {
                 "collision_coefficient",
                 self.collision_coefficient,
                 "≤ 1",
+            ));
+        }
+        if self.wall_clearance >= 1.0 {
+            return Err(Error::param(
+                "wall_clearance",
+                self.wall_clearance,
+                "must be < 1",
             ));
         }
         if self.collision_distance >= 1.0 {

@@ -28,6 +28,7 @@ pub mod pressure;
 pub mod probes;
 pub mod simulation;
 pub mod step;
+pub mod wall_guard;
 
 pub use config::{GradientModel, Params, PreconditionerKind};
 pub use error::Error;

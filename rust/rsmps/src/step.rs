@@ -10,6 +10,7 @@ use crate::operators::{self, Particles};
 use crate::particles::Kind;
 use crate::pressure::PpeCoefficients;
 use crate::simulation::Simulation;
+use crate::wall_guard;
 use crate::Vector;
 use rayon::prelude::*;
 use std::time::Instant;
@@ -271,7 +272,7 @@ impl<const D: usize> Simulation<D> {
             &self.work_scalar,
             &self.pressure,
             k,
-            self.domain_min,
+            (self.domain_min, self.domain_max),
             l0,
         );
         sec.assembly = lap(&mut clock);
@@ -328,6 +329,27 @@ impl<const D: usize> Simulation<D> {
                     *x += du * dt;
                 }
             });
+        if prm.wall_clearance > 0.0 {
+            let guarded = wall_guard::apply(
+                Particles {
+                    positions: &self.positions,
+                    kind: &self.kind,
+                    neighbors: &self.neighbors,
+                },
+                &self.wall_of,
+                l0,
+                prm.re_number_density * l0,
+                prm.wall_clearance * l0,
+                &mut self.velocities,
+                &mut self.work_vec,
+            );
+            if guarded > 0 {
+                self.positions
+                    .par_iter_mut()
+                    .zip(self.work_vec.par_iter())
+                    .for_each(|(x, dx)| *x += dx);
+            }
+        }
         self.step_count += 1;
         self.check()?;
         sec.correction = lap(&mut clock);
