@@ -11,6 +11,7 @@
 // Loops over the `D` axes index several arrays at once; indices read clearer than zips.
 #![allow(clippy::needless_range_loop)]
 
+pub mod checkpoint;
 pub mod collision;
 pub mod config;
 pub mod error;
@@ -29,6 +30,7 @@ pub mod probes;
 pub mod simulation;
 pub mod step;
 
+pub use checkpoint::State;
 pub use config::{GradientModel, Params, PreconditionerKind};
 pub use error::Error;
 pub use particles::Kind;

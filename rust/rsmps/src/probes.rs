@@ -222,6 +222,18 @@ impl<const D: usize> ProbeSet<D> {
         self.next = time;
     }
 
+    /// Simulated time (s) the next sample is due at.
+    pub fn next_due(&self) -> f64 {
+        self.next
+    }
+
+    /// Sets the sampling clock as a checkpoint recorded it: `interval` (s) and the time the next
+    /// sample is due (s).
+    pub fn set_clock(&mut self, interval: f64, next: f64) {
+        self.interval = interval;
+        self.next = next;
+    }
+
     /// Whether a sample is due at `time` (with half a step `dt` of slack).
     pub fn due(&self, time: f64, dt: f64) -> bool {
         !self.probes.is_empty() && time >= self.next - 0.5 * dt

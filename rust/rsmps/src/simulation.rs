@@ -11,7 +11,7 @@ use crate::neighbors::NeighborList;
 use crate::particles::Kind;
 use crate::pressure::PressureSystem;
 use crate::probes::{ElevationProbe, ForceProbe, PressureProbe, Probe, ProbeSet};
-use crate::step::{PhaseTimes, StepStats};
+use crate::step::{PhaseTimes, StepRecord, StepStats};
 use crate::Vector;
 
 /// Reference constants of the full lattice, one per radius.
@@ -64,6 +64,8 @@ pub struct Simulation<const D: usize> {
     pub(crate) motion: Motion,
     pub(crate) step_count: u64,
     pub(crate) last: StepStats,
+    /// One record per step not yet taken by the caller.
+    pub(crate) step_log: Vec<StepRecord>,
     pub(crate) stats: RunStats,
 }
 
@@ -187,6 +189,7 @@ impl<const D: usize> Simulation<D> {
             motion: Motion::default(),
             step_count: 0,
             last: StepStats::default(),
+            step_log: Vec::new(),
             stats: RunStats::default(),
             positions,
         };
@@ -246,7 +249,7 @@ impl<const D: usize> Simulation<D> {
         self.in_caller_order(&self.surface)
     }
 
-    fn in_caller_order<T: Copy>(&self, internal: &[T]) -> Vec<T> {
+    pub(crate) fn in_caller_order<T: Copy>(&self, internal: &[T]) -> Vec<T> {
         let mut out = internal.to_vec();
         for (i, &o) in self.order.iter().enumerate() {
             out[o as usize] = internal[i];
@@ -468,6 +471,11 @@ impl<const D: usize> Simulation<D> {
             std::mem::take(&mut self.probes.values),
             std::mem::take(&mut self.probes.validity),
         )
+    }
+
+    /// Takes the per-step records of the steps done since the last call (oldest first).
+    pub fn take_step_log(&mut self) -> Vec<StepRecord> {
+        self.step_log.drain(..).collect()
     }
 
     /// Steps until the simulated time reaches `t` (to within half a step), calling

@@ -88,6 +88,16 @@ pub struct StepStats {
     pub seconds: PhaseTimes,
 }
 
+/// The pressure solve of one step, kept for the caller (SPEC §6: PCG iterations per step).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StepRecord {
+    /// The step's number: 1 for the step from t = 0 to Δt.
+    pub step: u64,
+    pub pcg_iterations: u32,
+    /// Final relative residual `‖b − A x‖ / ‖b‖`.
+    pub pcg_residual: f64,
+}
+
 fn lap(t: &mut Instant) -> f64 {
     let now = Instant::now();
     let s = now.duration_since(*t).as_secs_f64();
@@ -152,7 +162,8 @@ impl<const D: usize> Simulation<D> {
         let radius = prm.max_radius();
         if let Err(i) = self.grid.build(&self.positions) {
             return Err(self.solver_error(format!(
-                "particle {i} ({:?}) at {:?} is outside the tank domain",
+                "particle {} ({:?}) at {:?} is outside the tank domain",
+                self.order[i],
                 self.kind[i],
                 self.positions[i].as_slice()
             )));
@@ -356,6 +367,11 @@ impl<const D: usize> Simulation<D> {
             courant,
             seconds: sec,
         };
+        self.step_log.push(StepRecord {
+            step: self.step_count,
+            pcg_iterations: info.iterations as u32,
+            pcg_residual: info.residual,
+        });
         self.stats.steps += 1;
         self.stats.pcg_iterations += info.iterations as u64;
         self.stats.seconds.add(&sec);
@@ -363,7 +379,7 @@ impl<const D: usize> Simulation<D> {
     }
 
     /// Stops the run on a non-finite value, an escaped particle or a Courant number beyond the
-    /// limit, naming the first offending particle.
+    /// limit, naming the first offending particle by its index in the caller's arrays.
     fn check(&self) -> Result<(), Error> {
         let (lo, hi) = (self.domain_min, self.domain_max);
         let umax = self.params.courant_max * self.params.spacing / self.params.time_step;
@@ -392,7 +408,8 @@ impl<const D: usize> Simulation<D> {
             )
         };
         Err(self.solver_error(format!(
-            "particle {i} ({:?}) at {:?} with velocity {:?} {what}",
+            "particle {} ({:?}) at {:?} with velocity {:?} {what}",
+            self.order[i],
             self.kind[i],
             x.as_slice(),
             u.as_slice()
