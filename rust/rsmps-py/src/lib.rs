@@ -8,7 +8,8 @@ use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use rsmps::motion::{Dof, Harmonic, Kinematics, Motion, Spline};
-use rsmps::{Error, GradientModel, Kind, Params, PreconditionerKind, Vector};
+use rsmps::step::{StepRecord, StepStats};
+use rsmps::{Error, GradientModel, Kind, Params, PreconditionerKind, State, Vector};
 use std::time::{Duration, Instant};
 
 create_exception!(
@@ -275,6 +276,214 @@ fn array2<'py, const D: usize>(py: Python<'py>, v: &[Vector<D>]) -> Bound<'py, P
         .into_pyarray(py)
 }
 
+/// Version of the `Simulation.checkpoint()` dict layout.
+const CHECKPOINT_FORMAT: u32 = 1;
+
+/// The keys of the `Simulation.checkpoint()` dict (docs/core-api.md), all required by `restore`.
+const STATE_KEYS: &[&str] = &[
+    "format",
+    "dimension",
+    "time_step",
+    "step_count",
+    "order",
+    "positions",
+    "velocities",
+    "pressure",
+    "number_density",
+    "free_surface",
+    "probe_interval",
+    "probe_next",
+    "probe_times",
+    "probe_values",
+    "probe_validity",
+    "log_step",
+    "log_pcg_iterations",
+    "log_pcg_residual",
+    "last_pcg_iterations",
+    "last_pcg_residual",
+    "last_unknowns",
+    "last_surface_particles",
+    "last_enclosed_particles",
+    "last_courant",
+    "total_steps",
+    "total_pcg_iterations",
+];
+
+fn state_to_dict<'py, const D: usize>(
+    py: Python<'py>,
+    s: State<D>,
+    probes: usize,
+) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    let k = s.probe_times.len();
+    let samples = |v: Vec<f64>| {
+        Array2::from_shape_vec((k, probes), v)
+            .expect("samples × probes")
+            .into_pyarray(py)
+    };
+    d.set_item("format", CHECKPOINT_FORMAT)?;
+    d.set_item("dimension", D)?;
+    d.set_item("time_step", s.time_step)?;
+    d.set_item("step_count", s.step_count)?;
+    d.set_item("order", s.order.into_pyarray(py))?;
+    d.set_item("positions", array2::<D>(py, &s.positions))?;
+    d.set_item("velocities", array2::<D>(py, &s.velocities))?;
+    d.set_item("pressure", s.pressure.into_pyarray(py))?;
+    d.set_item("number_density", s.number_density.into_pyarray(py))?;
+    d.set_item("free_surface", s.surface.into_pyarray(py))?;
+    d.set_item("probe_interval", s.probe_interval)?;
+    d.set_item("probe_next", s.probe_next)?;
+    d.set_item("probe_times", s.probe_times.into_pyarray(py))?;
+    d.set_item("probe_values", samples(s.probe_values))?;
+    d.set_item("probe_validity", samples(s.probe_validity))?;
+    let (steps, iterations, residuals) = log_arrays(&s.step_log);
+    d.set_item("log_step", steps.into_pyarray(py))?;
+    d.set_item("log_pcg_iterations", iterations.into_pyarray(py))?;
+    d.set_item("log_pcg_residual", residuals.into_pyarray(py))?;
+    let l = s.last;
+    d.set_item("last_pcg_iterations", l.pcg_iterations)?;
+    d.set_item("last_pcg_residual", l.pcg_residual)?;
+    d.set_item("last_unknowns", l.unknowns)?;
+    d.set_item("last_surface_particles", l.surface_particles)?;
+    d.set_item("last_enclosed_particles", l.enclosed_particles)?;
+    d.set_item("last_courant", l.courant)?;
+    d.set_item("total_steps", s.total_steps)?;
+    d.set_item("total_pcg_iterations", s.total_pcg_iterations)?;
+    Ok(d)
+}
+
+fn log_arrays(log: &[StepRecord]) -> (Vec<i64>, Vec<i64>, Vec<f64>) {
+    (
+        log.iter().map(|r| r.step as i64).collect(),
+        log.iter().map(|r| r.pcg_iterations as i64).collect(),
+        log.iter().map(|r| r.pcg_residual).collect(),
+    )
+}
+
+fn state_from_dict<const D: usize>(d: &Bound<'_, PyDict>) -> PyResult<State<D>> {
+    let err = |m: String| PyValueError::new_err(format!("checkpoint: {m}"));
+    for key in d.keys() {
+        let k: String = key.extract()?;
+        if !STATE_KEYS.contains(&k.as_str()) {
+            return Err(err(format!("unknown key {k:?}")));
+        }
+    }
+    let item = |k: &str| -> PyResult<Bound<'_, PyAny>> {
+        d.get_item(k)?
+            .ok_or_else(|| err(format!("missing key {k:?}")))
+    };
+    macro_rules! scalar {
+        ($k:literal, $ty:ty) => {
+            item($k)?
+                .extract::<$ty>()
+                .map_err(|_| err(format!("{} must be {}", $k, stringify!($ty))))?
+        };
+    }
+    macro_rules! array1 {
+        ($k:literal, $ty:ty) => {
+            item($k)?
+                .extract::<PyReadonlyArray1<'_, $ty>>()
+                .map_err(|_| err(format!("{} must be a 1-d {} array", $k, stringify!($ty))))?
+                .as_array()
+                .to_vec()
+        };
+    }
+    macro_rules! array2 {
+        ($k:literal, $cols:expr) => {{
+            let a = item($k)?
+                .extract::<PyReadonlyArray2<'_, f64>>()
+                .map_err(|_| err(format!("{} must be a 2-d float64 array", $k)))?;
+            let a = a.as_array();
+            if a.ncols() != $cols {
+                return Err(err(format!("{} must have {} columns", $k, $cols)));
+            }
+            a.rows()
+                .into_iter()
+                .map(|r| r.to_vec())
+                .collect::<Vec<Vec<f64>>>()
+        }};
+    }
+    let format = scalar!("format", u32);
+    if format != CHECKPOINT_FORMAT {
+        return Err(err(format!(
+            "format {format} is not {CHECKPOINT_FORMAT}, the one this rsmps reads"
+        )));
+    }
+    let dimension = scalar!("dimension", usize);
+    if dimension != D {
+        return Err(err(format!(
+            "a {dimension}D state cannot go into a {D}D simulation"
+        )));
+    }
+    let points = |rows: Vec<Vec<f64>>| -> Vec<Vector<D>> {
+        rows.iter()
+            .map(|r| Vector::<D>::from_column_slice(r))
+            .collect()
+    };
+    let positions = points(array2!("positions", D));
+    let velocities = points(array2!("velocities", D));
+    let log_step = array1!("log_step", i64);
+    let log_it = array1!("log_pcg_iterations", i64);
+    let log_res = array1!("log_pcg_residual", f64);
+    if log_it.len() != log_step.len() || log_res.len() != log_step.len() {
+        return Err(err("the log_* arrays must have the same length".into()));
+    }
+    let step_log = (0..log_step.len())
+        .map(|i| -> PyResult<StepRecord> {
+            Ok(StepRecord {
+                step: u64::try_from(log_step[i]).map_err(|_| err("log_step < 0".into()))?,
+                pcg_iterations: u32::try_from(log_it[i])
+                    .map_err(|_| err("log_pcg_iterations out of range".into()))?,
+                pcg_residual: log_res[i],
+            })
+        })
+        .collect::<PyResult<Vec<_>>>()?;
+    let flat = |rows: Vec<Vec<f64>>| rows.into_iter().flatten().collect::<Vec<f64>>();
+    let probe_values = item("probe_values")?
+        .extract::<PyReadonlyArray2<'_, f64>>()
+        .map_err(|_| err("probe_values must be a 2-d float64 array".into()))?
+        .as_array()
+        .rows()
+        .into_iter()
+        .map(|r| r.to_vec())
+        .collect::<Vec<_>>();
+    let probe_validity = item("probe_validity")?
+        .extract::<PyReadonlyArray2<'_, f64>>()
+        .map_err(|_| err("probe_validity must be a 2-d float64 array".into()))?
+        .as_array()
+        .rows()
+        .into_iter()
+        .map(|r| r.to_vec())
+        .collect::<Vec<_>>();
+    Ok(State {
+        time_step: scalar!("time_step", f64),
+        step_count: scalar!("step_count", u64),
+        order: array1!("order", u32),
+        positions,
+        velocities,
+        pressure: array1!("pressure", f64),
+        number_density: array1!("number_density", f64),
+        surface: array1!("free_surface", bool),
+        probe_interval: scalar!("probe_interval", f64),
+        probe_next: scalar!("probe_next", f64),
+        probe_times: array1!("probe_times", f64),
+        probe_values: flat(probe_values),
+        probe_validity: flat(probe_validity),
+        step_log,
+        last: StepStats {
+            pcg_iterations: scalar!("last_pcg_iterations", usize),
+            pcg_residual: scalar!("last_pcg_residual", f64),
+            unknowns: scalar!("last_unknowns", usize),
+            surface_particles: scalar!("last_surface_particles", usize),
+            enclosed_particles: scalar!("last_enclosed_particles", usize),
+            courant: scalar!("last_courant", f64),
+            seconds: Default::default(),
+        },
+        total_steps: scalar!("total_steps", u64),
+        total_pcg_iterations: scalar!("total_pcg_iterations", u64),
+    })
+}
+
 /// An MPS simulation in the tank frame (2D or 3D, from `positions.shape[1]`).
 #[pyclass(module = "rsmps._rsmps")]
 struct Simulation {
@@ -464,6 +673,38 @@ impl Simulation {
                 Array2::from_shape_vec(shape, v).expect("samples × probes").into_pyarray(py),
                 Array2::from_shape_vec(shape, q).expect("samples × probes").into_pyarray(py),
             )
+        })
+    }
+
+    /// `(step (K,), pcg_iterations (K,), pcg_residual (K,))` of the steps done since the last
+    /// call, oldest first; empties the buffer.
+    #[allow(clippy::type_complexity)]
+    fn take_step_log<'py>(
+        &mut self,
+        py: Python<'py>,
+    ) -> (
+        Bound<'py, PyArray1<i64>>,
+        Bound<'py, PyArray1<i64>>,
+        Bound<'py, PyArray1<f64>>,
+    ) {
+        with_sim!(&mut self.inner, s, _D => {
+            let (a, b, c) = log_arrays(&s.take_step_log());
+            (a.into_pyarray(py), b.into_pyarray(py), c.into_pyarray(py))
+        })
+    }
+
+    /// The evolving state as a dict of numpy arrays and numbers (docs/core-api.md), for
+    /// `restore` on a simulation built from the same particles, parameters, probes and motion.
+    fn checkpoint<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        with_sim!(&self.inner, s, D => state_to_dict::<D>(py, s.checkpoint(), s.probe_count()))
+    }
+
+    /// Replaces the evolving state by a `checkpoint()` dict; continuing gives bitwise the run
+    /// the checkpoint was taken from. ValueError when the state does not fit this simulation.
+    fn restore(&mut self, state: &Bound<'_, PyDict>) -> PyResult<()> {
+        with_sim!(&mut self.inner, s, D => {
+            let st = state_from_dict::<D>(state)?;
+            s.restore(st).map_err(to_py)
         })
     }
 
