@@ -23,11 +23,15 @@ def test_samples_are_appended_to_h5_and_csv(write_case, tmp_path):
     out = tmp_path / "run"
     with ResultsWriter(out, case, threads=3) as w:
         w.append_probes([0.1, 0.2], [[1.0, 2.0], [3.0, 4.0]], [[1.0, 0.5], [1.0, 1.0]])
-        w.append_run(200, 0.1, 12, 11.5)
+        w.append_steps([1, 2], [12, 11], [1e-9, 2e-9])
+        w.append_chunk(2, 0.1, 0.7)
         w.flush()
         w.append_probes([0.3], [[5.0, 6.0]], [[1.0, 1.0]])
-        w.append_run(400, 0.2, 13, 12.5)
-        w.set_progress(400, 1.5)
+        w.append_steps([3], [13], [3e-9])
+        w.append_chunk(3, 0.2, 1.5)
+        w.set_progress(3, 1.5)
+        with pytest.raises(ValueError, match="do not continue"):
+            w.append_steps([5], [1], [0.0])
     with h5py.File(out / "results.h5", "r") as f:
         assert json.loads(f["case"][()])["case"]["name"] == "box 2d"
         p2 = f["probes/P2"]
@@ -38,10 +42,13 @@ def test_samples_are_appended_to_h5_and_csv(write_case, tmp_path):
         np.testing.assert_array_equal(p2.attrs["normal"], [-1.0, 0.0])
         assert p2.attrs["radius"] == pytest.approx(0.021) and p2.attrs["method"]
         run = f["run"]
-        assert run.attrs["status"] == "completed" and run.attrs["steps"] == 400
+        assert run.attrs["status"] == "completed" and run.attrs["steps"] == 3
         assert run.attrs["threads"] == 3 and run.attrs["wall_time_s"] == 1.5
         assert run.attrs["version"] and run.attrs["git_commit"]
-        np.testing.assert_array_equal(run["pcg_iterations"][()], [12, 13])
+        np.testing.assert_array_equal(run["pcg_iterations"][()], [12, 11, 13])
+        np.testing.assert_array_equal(run["pcg_residual"][()], [1e-9, 2e-9, 3e-9])
+        np.testing.assert_array_equal(run["chunks/step"][()], [2, 3])
+        np.testing.assert_array_equal(run["chunks/time"][()], [0.1, 0.2])
     with open(out / "probes.csv", newline="") as fh:
         rows = list(csv.reader(fh))
     assert rows[0] == ["time [s]", "P1 [Pa]", "P2 [Pa]"]
@@ -122,3 +129,26 @@ def test_units_and_method_per_probe_kind(write_case, tmp_path, dim, force_units)
         assert len(set(methods.values())) == 3
     header = (tmp_path / "probes.csv").read_text().splitlines()[0]
     assert header == f"time [s],P1 [Pa],W1 [m],F1 [{force_units}]"
+
+
+def test_resume_cuts_both_files_back_to_the_recorded_position(write_case, tmp_path):
+    case = load_case(write_case(CASE_2D))
+    with ResultsWriter(tmp_path, case) as w:
+        w.append_probes([0.1, 0.2], [[1.0], [2.0]], [[1.0], [1.0]])
+        w.append_steps([1, 2], [5, 6], [1e-9, 1e-9])
+        w.append_chunk(2, 0.2, 0.5)
+        w.set_progress(2, 0.5)
+        pos = w.position(0.2)
+        w.append_probes([0.3], [[3.0]], [[1.0]])  # after the checkpoint: cut on resume
+        w.append_steps([3], [7], [1e-9])
+    with ResultsWriter(tmp_path, case, resume=pos) as w:
+        assert w.steps == 2 and w.wall_time_s == 0.5
+        w.append_probes([0.3], [[4.0]], [[1.0]])
+        w.append_steps([3], [8], [2e-9])
+    with h5py.File(tmp_path / "results.h5", "r") as f:
+        assert f["probes/P1/value"][()].tolist() == [1.0, 2.0, 4.0]
+        assert f["run/pcg_iterations"][()].tolist() == [5, 6, 8]
+        assert f["run"].attrs["restarts"].tolist() == [0.2]
+        assert f["run"].attrs["status"] == "completed"
+    rows = (tmp_path / "probes.csv").read_text().splitlines()
+    assert rows == ["time [s],P1 [Pa]", "0.1,1", "0.2,2", "0.3,4"]

@@ -269,6 +269,14 @@ SCHEMA: dict[str, dict[str, Key]] = {
             "time between particle snapshots (particles.h5), 0 = none",
             NON_NEGATIVE,
         ),
+        "checkpoint_interval": Key(
+            "float",
+            "s",
+            0.5,
+            "simulated time between checkpoints (checkpoint.h5, for `rsmps run --restart`); "
+            "0 = only at the end and on Ctrl-C",
+            NON_NEGATIVE,
+        ),
     },
 }
 """Every section and key of a case file. `[[probes]]` and `[[obstacles]]` are arrays of tables."""
@@ -539,6 +547,8 @@ class Output:
     """Hz"""
     snapshot_interval: float
     """s, 0 = none"""
+    checkpoint_interval: float = 0.5
+    """s, 0 = only at the end and on Ctrl-C"""
 
 
 @dataclass(frozen=True)
@@ -589,6 +599,7 @@ class Case:
             "output": {
                 "probe_rate": self.output.probe_rate,
                 "snapshot_interval": self.output.snapshot_interval,
+                "checkpoint_interval": self.output.checkpoint_interval,
             },
         }
         if self.motion is not None:

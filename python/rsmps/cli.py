@@ -17,7 +17,7 @@ from typing import Any
 
 from rsmps._version import __version__
 from rsmps.case import BYTES_PER_PARTICLE, Case, load_case
-from rsmps.errors import RsmpsError
+from rsmps.errors import CaseError, RsmpsError, RunInterrupted
 from rsmps.geometry import build_tank
 
 
@@ -37,6 +37,12 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--spacing", type=float, metavar="L0", help="override particles.spacing, m")
     run.add_argument("--end", type=float, metavar="T", help="override time.end, s")
     run.add_argument("--threads", type=int, metavar="N", help="solver threads (default: all)")
+    run.add_argument(
+        "--restart",
+        type=Path,
+        metavar="RUN_DIR",
+        help="continue the run in RUN_DIR from its checkpoint.h5 (same case; --end may extend it)",
+    )
     run.set_defaults(func=_run)
 
     info = sub.add_parser("info", help="particle counts, n0, lambda, memory, steps; no run")
@@ -106,8 +112,10 @@ def _run(args: argparse.Namespace) -> int:
     from rsmps.run import run
 
     case = load_case(args.case, spacing=args.spacing, end=args.end)
-    out = args.out if args.out is not None else Path("runs") / args.case.stem
-    result = run(case, out, threads=args.threads)
+    if args.restart is not None and args.out is not None and args.out != args.restart:
+        raise CaseError(f"--out {args.out} and --restart {args.restart}: give one directory")
+    out = args.restart or args.out or Path("runs") / args.case.stem
+    result = run(case, out, threads=args.threads, restart=args.restart is not None)
     print(
         f"rsmps: {result.status}: {result.steps} steps in {result.wall_time:.1f} s; "
         f"results in {result.results}",
@@ -240,6 +248,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     warnings.showwarning = _show_warning
     try:
         return int(args.func(args))
+    except RunInterrupted as e:
+        _end_progress_line(args)
+        again = [a for a in ("--spacing", "--end") if getattr(args, a[2:], None) is not None]
+        options = "".join(f" {a} {getattr(args, a[2:])}" for a in again)
+        print(
+            f"rsmps: interrupted at t = {e.time:.6g} s (step {e.step}); checkpoint written to "
+            f"{e.checkpoint}; continue with: rsmps run {args.case}{options} --restart {e.out_dir}",
+            file=sys.stderr,
+        )
+        return 130
     except KeyboardInterrupt:
         _end_progress_line(args)
         print("rsmps: interrupted", file=sys.stderr)

@@ -6,6 +6,8 @@ Messages are one line naming the file, the dotted key (``fluid.depth``) and the 
 
 from __future__ import annotations
 
+from pathlib import Path
+
 
 class RsmpsError(Exception):
     """Base class of every error rsmps raises for a reason the user can act on."""
@@ -21,3 +23,16 @@ class SolverError(RsmpsError, RuntimeError):
     The Rust extension raises its own ``rsmps._rsmps.SolverError`` (a ``RuntimeError``); the run
     loop re-raises it as this class, so ``except rsmps.RsmpsError`` catches both kinds of failure.
     """
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """Ctrl-C stopped a run at the end of a step, after its outputs were flushed and a
+    checkpoint written: `time` (s), `step`, `checkpoint` (the file), `out_dir` (the run
+    directory to pass to ``rsmps run CASE --restart``)."""
+
+    def __init__(self, time: float, step: int, checkpoint: Path, out_dir: Path) -> None:
+        super().__init__(f"interrupted at t = {time:.6g} s (step {step})")
+        self.time = time
+        self.step = step
+        self.checkpoint = checkpoint
+        self.out_dir = out_dir

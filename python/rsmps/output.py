@@ -8,18 +8,22 @@ Layout of results.h5 (SPEC §6):
   appended as samples arrive. Group attributes: kind, units, method, and by kind position,
   normal, radius (pressure), position, radius (elevation), wall (force).
 - `/run`: attributes version, git_commit, threads, wall_time_s, steps, status ("running", then
-  "completed", "interrupted" or "failed: <message>"); datasets `step`, `time` and
-  `pcg_iterations` with one row per chunk of the run loop (the core reports the PCG iterations
-  of the last step only, see docs/core-api.md), and `pcg_iterations_mean` over the chunk.
+  "completed", "interrupted" or "failed: <message>"), restarts (the times, s, of the checkpoints
+  the run was restarted from); datasets `pcg_iterations` and `pcg_residual` with one row per
+  time step (row k: step k + 1), and `chunks/step`, `chunks/time` (s), `chunks/wall_time_s` with
+  one row per chunk of the run loop.
 
 Both files are flushed after every appended batch, so they stay readable after a crash, Ctrl-C or
-`kill` up to the last batch.
+`kill` up to the last batch. A restart (`ResultsWriter(..., resume=position)`) reopens them and
+cuts everything written after the checkpoint's `position()`.
 """
 
 from __future__ import annotations
 
 import csv
+import os
 import subprocess
+from collections.abc import Mapping
 from pathlib import Path
 from types import TracebackType
 from typing import IO, TYPE_CHECKING
@@ -30,6 +34,7 @@ from numpy.typing import ArrayLike
 
 from rsmps._version import __version__
 from rsmps.case import probe_units
+from rsmps.errors import RsmpsError
 
 if TYPE_CHECKING:
     from rsmps.case import Case
@@ -87,14 +92,30 @@ def _append(dataset: h5py.Dataset, values: np.ndarray) -> None:
     dataset[n:] = values
 
 
+_RUN_STEP = (("pcg_iterations", np.int64), ("pcg_residual", np.float64))
+"""Per-step datasets of /run."""
+_RUN_CHUNK = (("step", np.int64), ("time", np.float64), ("wall_time_s", np.float64))
+"""Per-chunk datasets of /run/chunks."""
+
+
 class ResultsWriter:
     """Writes `results.h5` and `probes.csv` into `out_dir`; use it as a context manager.
 
     On leaving the `with` block the run status is written ("completed", "interrupted" on
     KeyboardInterrupt, "failed: <message>" on any other exception) and both files are closed.
+
+    `resume`: a `position()` recorded with a checkpoint: `open()` then reopens the files of that
+    run and cuts what was written after it, instead of creating them.
     """
 
-    def __init__(self, out_dir: str | Path, case: Case, *, threads: int | None = None) -> None:
+    def __init__(
+        self,
+        out_dir: str | Path,
+        case: Case,
+        *,
+        threads: int | None = None,
+        resume: Mapping[str, float] | None = None,
+    ) -> None:
         self.out_dir = Path(out_dir)
         self.results_path = self.out_dir / "results.h5"
         self.csv_path = self.out_dir / "probes.csv"
@@ -102,6 +123,10 @@ class ResultsWriter:
         self.threads = threads
         self.steps = 0
         self.wall_time_s = 0.0
+        self._resume = dict(resume) if resume is not None else None
+        self._probe_rows = 0
+        self._step_rows = 0
+        self._chunk_rows = 0
         self._h5: h5py.File | None = None
         self._csv_file: IO[str] | None = None
 
@@ -124,7 +149,11 @@ class ResultsWriter:
         self.close(status)
 
     def open(self) -> None:
-        """Create both files, write the case and the probe metadata, set status "running"."""
+        """Create both files, write the case and the probe metadata, set status "running" (or
+        reopen them, see `resume`)."""
+        if self._resume is not None:
+            self._reopen(self._resume)
+            return
         self.out_dir.mkdir(parents=True, exist_ok=True)
         h5 = h5py.File(self.results_path, "w")
         self._h5 = h5
@@ -156,13 +185,15 @@ class ResultsWriter:
         run.attrs["wall_time_s"] = 0.0
         run.attrs["steps"] = 0
         run.attrs["status"] = "running"
-        for name, dtype in (
-            ("step", np.int64),
-            ("time", np.float64),
-            ("pcg_iterations", np.int64),
-            ("pcg_iterations_mean", np.float64),
-        ):
+        run.attrs["restarts"] = np.zeros(0)
+        for name, dtype in _RUN_STEP:
             _appendable(run, name, dtype)
+        run["pcg_residual"].attrs["units"] = "1"
+        chunks = run.create_group("chunks")
+        for name, dtype in _RUN_CHUNK:
+            _appendable(chunks, name, dtype)
+        chunks["time"].attrs["units"] = "s"
+        chunks["wall_time_s"].attrs["units"] = "s"
         h5.flush()
 
         self._csv_file = open(self.csv_path, "w", newline="", encoding="utf-8")  # noqa: SIM115
@@ -172,6 +203,73 @@ class ResultsWriter:
             ["time [s]", *(f"{p.name} [{probe_units(p.kind, dim)}]" for p in self.case.probes)]
         )
         self._csv_file.flush()
+
+    def _reopen(self, pos: Mapping[str, float]) -> None:
+        """Reopen both files of an earlier run and cut them back to `pos` (see `position`)."""
+        rows = {k: int(pos[k]) for k in ("probe_rows", "step_rows", "chunk_rows", "csv_bytes")}
+        where = f"{self.out_dir}: cannot restart"
+        for path in (self.results_path, self.csv_path):
+            if not path.is_file():
+                raise RsmpsError(f"{where}: {path.name} is missing")
+        csv_size = self.csv_path.stat().st_size
+        if csv_size < rows["csv_bytes"]:
+            raise RsmpsError(
+                f"{where}: probes.csv has {csv_size} bytes, the checkpoint recorded "
+                f"{rows['csv_bytes']}"
+            )
+        try:
+            h5 = h5py.File(self.results_path, "r+")
+        except OSError as e:
+            raise RsmpsError(f"{where}: results.h5 does not open ({e})") from e
+        try:
+            run = h5["run"]
+            cut: list[tuple[h5py.Dataset, int]] = []
+            for p in self.case.probes:
+                for name in ("time", "value", "validity"):
+                    cut.append((h5["probes"][p.name][name], rows["probe_rows"]))
+            cut += [(run[name], rows["step_rows"]) for name, _ in _RUN_STEP]
+            cut += [(run["chunks"][name], rows["chunk_rows"]) for name, _ in _RUN_CHUNK]
+        except KeyError as e:
+            h5.close()
+            raise RsmpsError(f"{where}: results.h5 lacks {e}") from e
+        for ds, n in cut:
+            if ds.shape[0] < n:
+                h5.close()
+                raise RsmpsError(
+                    f"{where}: {ds.name} of results.h5 has {ds.shape[0]} rows, the checkpoint "
+                    f"recorded {n}"
+                )
+        for ds, n in cut:
+            ds.resize((n,))
+        self._h5 = h5
+        self._probe_rows, self._step_rows = rows["probe_rows"], rows["step_rows"]
+        self._chunk_rows = rows["chunk_rows"]
+        self.steps, self.wall_time_s = int(pos["steps"]), float(pos["wall_time_s"])
+        run.attrs["status"] = "running"
+        run.attrs["restarts"] = np.append(run.attrs.get("restarts", np.zeros(0)), pos["time"])
+        self.set_progress(self.steps, self.wall_time_s)
+        if self.threads is not None:
+            run.attrs["threads"] = self.threads
+        h5.flush()
+        with open(self.csv_path, "r+b") as fh:
+            fh.truncate(rows["csv_bytes"])
+        self._csv_file = open(self.csv_path, "a", newline="", encoding="utf-8")  # noqa: SIM115
+        self._csv = csv.writer(self._csv_file)
+
+    def position(self, time: float) -> dict[str, float]:
+        """Flush, and return how far both files are written at simulated `time` (s): what a
+        checkpoint records so that `resume` can cut back to it."""
+        self.flush()
+        assert self._csv_file is not None, "ResultsWriter is not open"
+        return {
+            "time": time,
+            "probe_rows": self._probe_rows,
+            "step_rows": self._step_rows,
+            "chunk_rows": self._chunk_rows,
+            "csv_bytes": os.fstat(self._csv_file.fileno()).st_size,
+            "steps": self.steps,
+            "wall_time_s": self.wall_time_s,
+        }
 
     def append_probes(self, time: ArrayLike, value: ArrayLike, validity: ArrayLike) -> None:
         """Append K samples: `time` (K,) s, `value` and `validity` (K, M), M = number of probes."""
@@ -191,17 +289,39 @@ class ResultsWriter:
         self._csv.writerows(
             [repr(float(ti)), *(f"{x:.9g}" for x in row)] for ti, row in zip(t, v, strict=True)
         )
+        self._probe_rows += len(t)
 
-    def append_run(
-        self, step: int, time: float, pcg_iterations: int, pcg_iterations_mean: float
+    def append_steps(
+        self, step: ArrayLike, pcg_iterations: ArrayLike, pcg_residual: ArrayLike
     ) -> None:
-        """Append one row of run statistics (end of a chunk of the run loop)."""
+        """Append the PCG iterations and final relative residual of K consecutive steps; `step`
+        (K,) are their numbers, which must continue the rows written so far."""
         assert self._h5 is not None, "ResultsWriter is not open"
+        k = np.asarray(step, dtype=np.int64).reshape(-1)
+        if len(k) == 0:
+            return
+        expected = np.arange(self._step_rows + 1, self._step_rows + 1 + len(k))
+        if not np.array_equal(k, expected):
+            raise ValueError(
+                f"steps {k[0]}..{k[-1]} do not continue the {self._step_rows} rows of /run"
+            )
         run = self._h5["run"]
-        _append(run["step"], np.array([step], dtype=np.int64))
-        _append(run["time"], np.array([time], dtype=np.float64))
-        _append(run["pcg_iterations"], np.array([pcg_iterations], dtype=np.int64))
-        _append(run["pcg_iterations_mean"], np.array([pcg_iterations_mean], dtype=np.float64))
+        _append(run["pcg_iterations"], np.asarray(pcg_iterations, dtype=np.int64).reshape(-1))
+        _append(run["pcg_residual"], np.asarray(pcg_residual, dtype=np.float64).reshape(-1))
+        self._step_rows += len(k)
+
+    def append_chunk(self, step: int, time: float, wall_time_s: float) -> None:
+        """Append one row of progress (end of a chunk of the run loop): step, time (s), wall
+        time (s, since the run first started)."""
+        assert self._h5 is not None, "ResultsWriter is not open"
+        chunks = self._h5["run"]["chunks"]
+        for name, value, dtype in (
+            ("step", step, np.int64),
+            ("time", time, np.float64),
+            ("wall_time_s", wall_time_s, np.float64),
+        ):
+            _append(chunks[name], np.array([value], dtype=dtype))
+        self._chunk_rows += 1
 
     def set_threads(self, threads: int) -> None:
         """Record the number of solver threads."""

@@ -27,7 +27,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rsmps.case import Case, load_case
-from rsmps.errors import CaseError, RsmpsError, SolverError
+from rsmps.checkpoint import Checkpoint, check_case, read_checkpoint, write_checkpoint
+from rsmps.errors import CaseError, RsmpsError, RunInterrupted, SolverError
 from rsmps.geometry import Particles, build_tank
 from rsmps.output import ResultsWriter
 from rsmps.snapshots import SnapshotWriter
@@ -107,8 +108,9 @@ def _solver_errors() -> Iterator[None]:
 
 
 @contextlib.contextmanager
-def _sigint_deferred() -> Iterator[None]:
-    """Hold back Ctrl-C while a batch is written, so no dataset is left half-appended."""
+def _sigint_deferred(drop: bool = False) -> Iterator[None]:
+    """Hold back Ctrl-C while a batch is written, so no dataset is left half-appended; `drop`:
+    ignore it instead (while the run is already stopping on a Ctrl-C)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -118,7 +120,7 @@ def _sigint_deferred() -> Iterator[None]:
         yield
     finally:
         signal.signal(signal.SIGINT, previous)
-    if received and callable(previous):
+    if received and not drop and callable(previous):
         previous(signal.SIGINT, None)
 
 
@@ -192,14 +194,17 @@ class _Progress:
         self.tty = enabled and stream.isatty()
         self.last_print = -math.inf
 
-    def update(self, t: float, steps: int, pcg: int, wall: float, final: bool = False) -> None:
+    def update(
+        self, t: float, steps: int, pcg: int, wall: float, final: bool = False, t0: float = 0.0
+    ) -> None:
+        """`steps` done in `wall` s since this process started the run at simulated time `t0`."""
         if not self.enabled:
             return
         if not self.tty and not final and wall - self.last_print < _PROGRESS_INTERVAL_NO_TTY:
             return
         self.last_print = wall
         rate = steps / wall if wall > 0 else 0.0
-        eta = (self.end - t) * wall / t if t > 0 else math.inf
+        eta = (self.end - t) * wall / (t - t0) if t > t0 else math.inf
         eta_text = _clock(eta) if math.isfinite(eta) else "?"
         width = len(f"{self.end:.3f}")
         line = (
@@ -225,70 +230,172 @@ def run(
     threads: int | None = None,
     progress: bool = True,
     snapshot_after: float = 0.0,
+    restart: bool = False,
 ) -> Result:
     """Run `case` to its end time, writing results.h5 and probes.csv into `out_dir`, and
-    particles.h5 when `output.snapshot_interval` > 0 (rsmps.snapshots).
+    particles.h5 when `output.snapshot_interval` > 0 (rsmps.snapshots), and a checkpoint.h5
+    every `output.checkpoint_interval` s of simulated time and at the end (rsmps.checkpoint).
 
     `threads`: rayon threads (see the module docstring). `progress`: a status line on stderr.
     `snapshot_after`: s, no particle snapshot before this time (the study keeps only the last
-    period).
-    Raises `CaseError`, `SolverError` (numerical trouble, with time, step, particle and value) or
-    KeyboardInterrupt; the output written so far stays valid and records the status.
+    period). `restart`: continue the run in `out_dir` from its checkpoint.h5; `case` must be the
+    case it was written for (only `time.end` and `output.checkpoint_interval` may differ). The
+    outputs are cut back to the checkpoint and appended to: the result is bitwise that of a
+    straight run.
+
+    Raises `CaseError`, `SolverError` (numerical trouble, with time, step, particle and value;
+    the last checkpoint stays), `RunInterrupted` (Ctrl-C: the run stopped at the end of a step,
+    outputs flushed, checkpoint written) or KeyboardInterrupt (before the first step); the
+    output written so far stays valid and records the status.
     """
     if not isinstance(case, Case):
         case = load_case(case)
     out_dir = Path(out_dir)
-    end = case.time.end
-    n_chunks = max(1, math.ceil(end / CHUNK_TIME - 1e-9))
-    bar = _Progress(end, sys.stderr, progress)
-    start = _time.perf_counter()
-    with (
-        ResultsWriter(out_dir, case, threads=effective_threads(threads)) as writer,
-        SnapshotWriter(out_dir, case, after=snapshot_after) as snapshots,
-    ):
-        sim = create_simulation(case, build_tank(case), threads=threads)
-        snapshots.maybe_write(sim)
-        initial = sim.stats()
-        if "threads" in initial:  # the pool the core really uses
-            writer.set_threads(int(initial["threads"]))
-        pcg_total = int(initial["pcg_iterations"])
-        steps_before = int(sim.step_count)
+    ckpt: Checkpoint | None = None
+    if restart:
+        ckpt = read_checkpoint(out_dir)
+        check_case(case, ckpt)
+    sim = create_simulation(case, build_tank(case), threads=threads)
+    if ckpt is not None:
+        try:
+            sim.restore(ckpt.core)
+        except ValueError as e:
+            raise CaseError(f"{ckpt.path} does not fit {case.path}: {e}") from e
+    return _Loop(case, out_dir, sim, ckpt, progress, snapshot_after, threads).run()
 
-        def record() -> int:
-            with _sigint_deferred():
-                return _record()
 
-        def _record() -> int:
-            nonlocal pcg_total, steps_before
-            t, value, validity = sim.take_probe_samples()
-            writer.append_probes(t, value, validity)
-            steps = int(sim.step_count)
-            total = int(sim.stats()["pcg_iterations"])
-            last = int(sim.last_step_stats()["pcg_iterations"]) if steps > 0 else 0
-            mean = (total - pcg_total) / (steps - steps_before) if steps > steps_before else 0.0
-            writer.append_run(steps, float(sim.time), last, mean)
-            pcg_total, steps_before = total, steps
-            writer.set_progress(steps, _time.perf_counter() - start)
-            writer.flush()
-            return last
+class _Loop:
+    """The chunked run loop of `run`: advance, drain the core's buffers into the files,
+    snapshots and checkpoints at chunk ends; on Ctrl-C a last drain and checkpoint."""
 
-        for i in range(1, n_chunks + 1):
-            target = end if i == n_chunks else i * CHUNK_TIME
+    def __init__(
+        self,
+        case: Case,
+        out_dir: Path,
+        sim: Simulation,
+        ckpt: Checkpoint | None,
+        progress: bool,
+        snapshot_after: float,
+        threads: int | None,
+    ) -> None:
+        self.case, self.out_dir, self.sim, self.ckpt = case, out_dir, sim, ckpt
+        self.end = case.time.end
+        self.n_chunks = max(1, math.ceil(self.end / CHUNK_TIME - 1e-9))
+        self.bar = _Progress(self.end, sys.stderr, progress)
+        self.writer = ResultsWriter(
+            out_dir,
+            case,
+            threads=effective_threads(threads),
+            resume=ckpt.results if ckpt is not None else None,
+        )
+        self.snapshots = SnapshotWriter(out_dir, case, after=snapshot_after)
+        self.t0, self.step0 = float(sim.time), int(sim.step_count)
+        self.wall0 = float(ckpt.results["wall_time_s"]) if ckpt is not None else 0.0
+        self.start = _time.perf_counter()
+        self.chunk_step = self.step0
+        """step of the last row of /run/chunks"""
+        self.next_checkpoint = self._checkpoint_due_after(self.t0)
+
+    def target(self, i: int) -> float:
+        """End time of chunk i = 1 .. n_chunks, s."""
+        return self.end if i == self.n_chunks else i * CHUNK_TIME
+
+    def _checkpoint_due_after(self, t: float) -> float:
+        interval = self.case.output.checkpoint_interval
+        if interval <= 0.0:
+            return math.inf
+        return (math.floor(t / interval + 1e-9) + 1) * interval
+
+    def wall(self) -> float:
+        """s of wall time since the run first started (restarts add up)."""
+        return self.wall0 + _time.perf_counter() - self.start
+
+    def record(self) -> int:
+        """Drain probe samples and step records into the files, flush; returns the PCG
+        iterations of the last step."""
+        sim, writer = self.sim, self.writer
+        writer.append_probes(*sim.take_probe_samples())
+        writer.append_steps(*sim.take_step_log())
+        steps, wall = int(sim.step_count), self.wall()
+        if steps > self.chunk_step:
+            writer.append_chunk(steps, float(sim.time), wall)
+            self.chunk_step = steps
+        writer.set_progress(steps, wall)
+        writer.flush()
+        return int(sim.last_step_stats()["pcg_iterations"]) if steps > 0 else 0
+
+    def checkpoint(self) -> Path:
+        t = float(self.sim.time)
+        return write_checkpoint(
+            self.out_dir, self.sim, self.case, self.writer.position(t), self.snapshots.position()
+        )
+
+    def finish_chunk(self, i: int) -> int:
+        """The work at the end of chunk i (safe to repeat): drain, snapshot, checkpoint."""
+        last = self.record()
+        self.snapshots.maybe_write(self.sim)
+        t = float(self.sim.time)
+        if i < self.n_chunks and t >= self.next_checkpoint - 1e-9:
+            self.checkpoint()
+            self.next_checkpoint = self._checkpoint_due_after(t)
+        return last
+
+    def run(self) -> Result:
+        sim, writer, snapshots = self.sim, self.writer, self.snapshots
+        dt = self.case.time.step
+        first = next(
+            (i for i in range(1, self.n_chunks + 1) if self.target(i) > self.t0 + 0.5 * dt),
+            self.n_chunks + 1,
+        )
+        with contextlib.ExitStack() as stack:
+            stack.enter_context(writer)
+            if self.ckpt is not None:
+                snapshots.resume(self.ckpt.snapshots)
+            else:
+                snapshots.open()
+            stack.callback(snapshots.close)
+            threads = sim.stats().get("threads")
+            if threads is not None:  # the pool the core really uses
+                writer.set_threads(int(threads))
+            if self.ckpt is None:
+                with _sigint_deferred():
+                    snapshots.maybe_write(sim)
+            i = first
             try:
-                with _solver_errors():
-                    sim.advance_to(target)
+                for i in range(first, self.n_chunks + 1):
+                    with _solver_errors():
+                        sim.advance_to(self.target(i))
+                    with _sigint_deferred():
+                        last = self.finish_chunk(i)
+                    self.bar.update(
+                        float(sim.time),
+                        int(sim.step_count) - self.step0,
+                        last,
+                        _time.perf_counter() - self.start,
+                        final=i == self.n_chunks,
+                        t0=self.t0,
+                    )
+                with _sigint_deferred():
+                    self.record()
+                    self.checkpoint()
+            except KeyboardInterrupt:
+                with _sigint_deferred(drop=True):
+                    if i <= self.n_chunks and sim.time >= self.target(i) - 0.5 * dt:
+                        self.finish_chunk(i)
+                    else:
+                        self.record()
+                    path = self.checkpoint()
+                raise RunInterrupted(
+                    float(sim.time), int(sim.step_count), path, self.out_dir
+                ) from None
             except BaseException:
                 with contextlib.suppress(Exception):
-                    record()
+                    self.record()
                 raise
-            last = record()
-            with _sigint_deferred():
-                snapshots.maybe_write(sim)
-            bar.update(float(sim.time), writer.steps, last, writer.wall_time_s, final=i == n_chunks)
-    return Result(
-        out_dir=out_dir,
-        results=writer.results_path,
-        steps=writer.steps,
-        wall_time=writer.wall_time_s,
-        status="completed",
-    )
+        return Result(
+            out_dir=self.out_dir,
+            results=writer.results_path,
+            steps=writer.steps,
+            wall_time=writer.wall_time_s,
+            status="completed",
+        )

@@ -27,6 +27,8 @@ import h5py
 import numpy as np
 from numpy.typing import NDArray
 
+from rsmps.errors import RsmpsError
+
 if TYPE_CHECKING:
     from rsmps.case import Case
 
@@ -88,6 +90,33 @@ class SnapshotWriter:
         h5.attrs["tank_size"] = np.asarray(self.case.tank.size, dtype=np.float64)
         h5.create_group("snapshots")
         h5.flush()
+
+    def position(self) -> dict[str, float]:
+        """Where the writer stands, for a checkpoint: snapshots written and the next due time."""
+        return {"count": self.count, "next_due": self._next_due}
+
+    def resume(self, position: dict[str, float]) -> None:
+        """Instead of `open()`: reopen the file of an earlier run at `position` (from
+        `position()`), dropping the snapshots written after it."""
+        if not self.enabled:
+            self.open()
+            return
+        count = int(position["count"])
+        if not self.path.is_file():
+            raise RsmpsError(f"{self.path}: missing; the checkpoint recorded {count} snapshots")
+        h5 = h5py.File(self.path, "a")
+        snaps = h5["snapshots"]
+        if len(snaps) < count:
+            h5.close()
+            raise RsmpsError(
+                f"{self.path}: {len(snaps)} snapshots, the checkpoint recorded {count}"
+            )
+        for name in [k for k in snaps if int(k) >= count]:
+            del snaps[name]
+        h5.flush()
+        self._h5 = h5
+        self.count = count
+        self._next_due = float(position["next_due"])
 
     def due(self, t: float) -> bool:
         """Whether a snapshot is due at simulated time `t` (a chunk end)."""

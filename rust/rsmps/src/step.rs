@@ -401,7 +401,7 @@ impl<const D: usize> Simulation<D> {
             "left the tank domain".to_string()
         } else {
             format!(
-                "moves at {:.3} m/s, Courant number {:.3} > courant_max {}",
+                "moves at {:.4} m/s, Courant number {:.4} > courant_max {}",
                 u.norm(),
                 u.norm() * self.params.time_step / self.params.spacing,
                 self.params.courant_max

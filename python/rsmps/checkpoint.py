@@ -1,0 +1,181 @@
+"""Checkpoints: `checkpoint.h5` in the run directory, read by `rsmps run CASE --restart RUN_DIR`.
+
+Layout:
+
+- root attributes: `format` (1), `version`, `time` (s), `step`, `motion_digest` (SHA-256 of the
+  motion handed to the core, so that a motion table whose file changed is noticed); dataset
+  `case`: the resolved case as JSON text, as in results.h5.
+- `/core/<key>`: `Simulation.checkpoint()` (docs/core-api.md), one dataset per key: positions,
+  velocities, pressures (the warm start of the next solve), storage order, step counter, probe
+  clock and pending samples, totals.
+- `/results` attributes: `ResultsWriter.position()` (rows of the probe and /run datasets and the
+  bytes of probes.csv written up to the checkpoint, steps, wall time); `/snapshots` attributes:
+  `SnapshotWriter.position()` (snapshots written, next due time). The run loop drains the
+  core's probe and step buffers into the files before it checkpoints, so nothing sits in a
+  Python-side buffer.
+
+A checkpoint is written to `checkpoint.h5.tmp`, synced to disk and renamed over `checkpoint.h5`
+(atomic on POSIX): a crash or `kill` leaves the previous checkpoint or the new one, never half of
+one.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import h5py
+import numpy as np
+
+from rsmps._version import __version__
+from rsmps.errors import CaseError, RsmpsError
+
+if TYPE_CHECKING:
+    from rsmps._rsmps import Simulation
+    from rsmps.case import Case
+
+FILE_NAME = "checkpoint.h5"
+FORMAT = 1
+MAY_CHANGE = ("time.end", "output.checkpoint_interval")
+"""Case keys a restart may change: neither affects the steps already taken."""
+
+
+@dataclass(frozen=True)
+class Checkpoint:
+    """A checkpoint read back from disk."""
+
+    path: Path
+    time: float
+    """s"""
+    step: int
+    case: dict[str, Any]
+    """the resolved case (`Case.to_dict()`) of the run that wrote it"""
+    motion_digest: str
+    core: dict[str, Any]
+    """for `Simulation.restore`"""
+    results: dict[str, float]
+    """for `ResultsWriter(..., resume=)`"""
+    snapshots: dict[str, float]
+    """for `SnapshotWriter.resume`"""
+
+
+def motion_digest(case: Case) -> str:
+    """SHA-256 of the motion the core is given for `case` (table data included)."""
+    if case.motion is None:
+        return hashlib.sha256(b"null").hexdigest()
+
+    def plain(v: Any) -> Any:
+        return v.tolist() if isinstance(v, np.ndarray) else v
+
+    harmonics, table, pivot = case.motion.core_arguments()
+    text = json.dumps(
+        [harmonics, {k: plain(v) for k, v in (table or {}).items()}, pivot], sort_keys=True
+    )
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def write_checkpoint(
+    out_dir: Path,
+    sim: Simulation,
+    case: Case,
+    results: dict[str, float],
+    snapshots: dict[str, float],
+) -> Path:
+    """Write the checkpoint of `sim` and the output positions atomically into `out_dir`;
+    returns its path."""
+    path = Path(out_dir) / FILE_NAME
+    tmp = path.with_name(path.name + ".tmp")
+    state = sim.checkpoint()
+    with h5py.File(tmp, "w") as f:
+        f.attrs["format"] = FORMAT
+        f.attrs["version"] = __version__
+        f.attrs["time"] = float(sim.time)
+        f.attrs["step"] = int(sim.step_count)
+        f.create_dataset("case", data=case.to_json(), dtype=h5py.string_dtype())
+        f.attrs["motion_digest"] = motion_digest(case)
+        core = f.create_group("core")
+        for key, value in state.items():
+            core.create_dataset(key, data=value)
+        for name, attrs in (("results", results), ("snapshots", snapshots)):
+            g = f.create_group(name)
+            for key, value in attrs.items():
+                g.attrs[key] = value
+    fd = os.open(tmp, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+    os.replace(tmp, path)
+    dir_fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
+    return path
+
+
+def read_checkpoint(out_dir: str | Path) -> Checkpoint:
+    """The checkpoint in the run directory `out_dir`; `RsmpsError` when there is none."""
+    path = Path(out_dir) / FILE_NAME
+    if not path.is_file():
+        raise RsmpsError(f"{out_dir}: no {FILE_NAME} to restart from")
+    try:
+        with h5py.File(path, "r") as f:
+            if int(f.attrs["format"]) != FORMAT:
+                raise RsmpsError(
+                    f"{path}: checkpoint format {f.attrs['format']}, this rsmps reads {FORMAT}"
+                )
+            return Checkpoint(
+                path=path,
+                time=float(f.attrs["time"]),
+                step=int(f.attrs["step"]),
+                case=json.loads(f["case"][()]),
+                motion_digest=str(f.attrs["motion_digest"]),
+                core={k: f["core"][k][()] for k in f["core"]},
+                results={k: v.item() for k, v in f["results"].attrs.items()},
+                snapshots={k: v.item() for k, v in f["snapshots"].attrs.items()},
+            )
+    except (OSError, KeyError) as e:
+        raise RsmpsError(f"{path}: not a readable checkpoint ({e})") from e
+
+
+def _flat(value: Any, prefix: str = "") -> dict[str, Any]:
+    """Dotted keys -> leaf values (`probes[0].position`)."""
+    out: dict[str, Any] = {}
+    if isinstance(value, dict):
+        for k, v in value.items():
+            out.update(_flat(v, f"{prefix}.{k}" if prefix else str(k)))
+    elif isinstance(value, list) and value and all(isinstance(x, dict) for x in value):
+        for i, v in enumerate(value):
+            out.update(_flat(v, f"{prefix}[{i}]"))
+    else:
+        out[prefix] = value
+    return out
+
+
+def check_case(case: Case, ckpt: Checkpoint) -> None:
+    """Raise `CaseError` unless `case` is the case `ckpt` was written for (up to `MAY_CHANGE`)
+    and its end lies at or after the checkpoint."""
+    here = _flat(json.loads(case.to_json()))
+    there = _flat(ckpt.case)
+    diffs = [
+        f"{k} = {json.dumps(here.get(k))} (checkpoint: {json.dumps(there.get(k))})"
+        for k in sorted(set(here) | set(there))
+        if k not in MAY_CHANGE and here.get(k) != there.get(k)
+    ]
+    if motion_digest(case) != ckpt.motion_digest and not diffs:
+        diffs.append("the motion (its table data) differs")
+    if diffs:
+        raise CaseError(
+            f"{case.path}: not the case of the checkpoint {ckpt.path}: {'; '.join(diffs)}; "
+            f"a restart may change only {' and '.join(MAY_CHANGE)}"
+        )
+    if case.time.end < ckpt.time - 0.5 * case.time.step:
+        raise CaseError(
+            f"{case.path}: time.end = {case.time.end:g} s lies before the checkpoint at "
+            f"t = {ckpt.time:g} s"
+        )
