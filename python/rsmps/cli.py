@@ -250,13 +250,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args))
     except RunInterrupted as e:
         _end_progress_line(args)
-        again = [a for a in ("--spacing", "--end") if getattr(args, a[2:], None) is not None]
-        options = "".join(f" {a} {getattr(args, a[2:])}" for a in again)
-        print(
+        line = (
             f"rsmps: interrupted at t = {e.time:.6g} s (step {e.step}); checkpoint written to "
-            f"{e.checkpoint}; continue with: rsmps run {args.case}{options} --restart {e.out_dir}",
-            file=sys.stderr,
+            f"{e.checkpoint}"
         )
+        if args.command == "run":
+            again = [a for a in ("--spacing", "--end") if getattr(args, a[2:]) is not None]
+            options = "".join(f" {a} {getattr(args, a[2:])}" for a in again)
+            line += f"; continue with: rsmps run {args.case}{options} --restart {e.out_dir}"
+        print(line, file=sys.stderr)
         return 130
     except KeyboardInterrupt:
         _end_progress_line(args)
