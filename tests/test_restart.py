@@ -1,6 +1,7 @@
 """Checkpoint and restart (SPEC §8): a run stopped half-way (by its end time, Ctrl-C or `kill -9`)
 and continued with `--restart` is bitwise the run that went straight through; numerical trouble
-stops with one line and exit 2 and keeps the last checkpoint."""
+stops with one line and exit 2 and keeps the last checkpoint. The runs inside pytest use one
+thread, the command-line runs all cores: the comparisons also span thread counts."""
 
 from __future__ import annotations
 
@@ -87,12 +88,14 @@ def assert_same_run(a: Path, b: Path) -> None:
 )
 def test_restart_is_bitwise_the_straight_run(write_case, tmp_path, text, half):
     case = rsmps.load_case(write_case(text))
-    straight = rsmps.run(case, tmp_path / "straight", progress=False)
-    first = rsmps.run(rsmps.load_case(case.path, end=half), tmp_path / "split", progress=False)
+    straight = rsmps.run(case, tmp_path / "straight", progress=False, threads=1)
+    first = rsmps.run(
+        rsmps.load_case(case.path, end=half), tmp_path / "split", progress=False, threads=1
+    )
     assert first.steps < straight.steps
     with h5py.File(first.results, "r") as f:
         n_half = len(f["probes/P1/time"])
-    resumed = rsmps.run(case, tmp_path / "split", progress=False, restart=True)
+    resumed = rsmps.run(case, tmp_path / "split", progress=False, restart=True, threads=1)
     assert resumed.steps == straight.steps
     with h5py.File(resumed.results, "r") as f:
         assert f["run"].attrs["restarts"].tolist() == [pytest.approx(half, abs=1e-3)]
@@ -104,18 +107,18 @@ def test_restart_rejects_another_case(write_case, tmp_path):
     path = write_case(STATIC_2D)
     out = tmp_path / "run"
     with pytest.raises(rsmps.RsmpsError, match="no checkpoint.h5"):
-        rsmps.run(rsmps.load_case(path), out, progress=False, restart=True)
-    rsmps.run(rsmps.load_case(path, end=0.02), out, progress=False)
+        rsmps.run(rsmps.load_case(path), out, progress=False, restart=True, threads=1)
+    rsmps.run(rsmps.load_case(path, end=0.02), out, progress=False, threads=1)
     before = (out / "probes.csv").read_bytes()
     with pytest.raises(rsmps.CaseError, match=r"particles\.spacing = 0\.02 \(checkpoint: 0\.01\)"):
-        rsmps.run(rsmps.load_case(path, spacing=0.02), out, progress=False, restart=True)
+        rsmps.run(rsmps.load_case(path, spacing=0.02), out, progress=False, restart=True, threads=1)
     bad = write_case(
         STATIC_2D.replace("position = [-0.2, 0.05]", "position = [-0.2, 0.06]"), name="bad.toml"
     )
     with pytest.raises(rsmps.CaseError, match=r"probes\[0\]\.position"):
-        rsmps.run(rsmps.load_case(bad), out, progress=False, restart=True)
+        rsmps.run(rsmps.load_case(bad), out, progress=False, restart=True, threads=1)
     with pytest.raises(rsmps.CaseError, match="lies before the checkpoint"):
-        rsmps.run(rsmps.load_case(path, end=0.01), out, progress=False, restart=True)
+        rsmps.run(rsmps.load_case(path, end=0.01), out, progress=False, restart=True, threads=1)
     assert (out / "probes.csv").read_bytes() == before, "a rejected restart writes nothing"
 
 
@@ -127,7 +130,7 @@ LONG_2D = CASE_2D.replace("end = 0.5", "end = 1.5") + "\n[output]\ncheckpoint_in
 def long_straight(tmp_path_factory):
     d = tmp_path_factory.mktemp("long")
     (d / "case.toml").write_text(LONG_2D, encoding="utf-8")
-    rsmps.run(rsmps.load_case(d / "case.toml"), d / "straight", progress=False)
+    rsmps.run(rsmps.load_case(d / "case.toml"), d / "straight", progress=False, threads=1)
     return d / "case.toml", d / "straight"
 
 
