@@ -1,10 +1,20 @@
 """The seed paper's cases (SPEC §4) at coarse spacing.
 
-Mirror symmetry: cases 2 (surge phase 0 deg) and 4 (180 deg) are mirror images in y, so the
-surge-wall pressures of case 4 at y = +B/2 equal those of case 2 at y = -B/2, within 5 % of the
-peak.
+Mirror symmetry: cases 2 (surge phase 0 deg) and 4 (180 deg), and 3 (90 deg) and 5 (270 deg),
+are mirror images in y, so the surge-wall pressures of one at y = +B/2 equal those of the other
+at y = -B/2, within 5 % of the peak.
 
-Slow: two 3D runs of three periods at l0 = 0.02 m (a few minutes on two cores).
+Measured at l0 = 0.02 m (cases 2 and 4): the histories agree to 1e-10 of the peak through the
+first period and to 0.14 % through 1.5 periods, then the first violent impacts amplify round-off
+(which no floating-point solver keeps mirror-exact: neighbour sums run in a different order on
+the two sides) to 5-38 % of the peak by 2 periods and 14-57 % by 3. The peak pressure of each
+period stays mirrored much longer (within 1.3 % at B1 and B2 over 3 periods, 6.8 % at B3).
+Before the aggregation of the multigrid preconditioner was made mirror-symmetric, the
+difference started at the PCG tolerance and the histories parted after half a period. The test
+compares the histories over 1.5 periods, which include the first surge-wall peaks, and prints
+the peaks of the first period.
+
+Slow: four 3D runs of 1.5 periods at l0 = 0.02 m (a few minutes on two cores).
 """
 
 from __future__ import annotations
@@ -42,27 +52,33 @@ def run_with_mirror_probes(name: str, spacing: float, end: float, mirror: bool):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="measured at l0 = 0.02 m over 3 periods: largest mirror differences 12, 58 and 68 % "
-    "of the peak at B1, B2, B3 (suspects: the multigrid aggregation is not mirror-symmetric, and "
-    "discrete surface/collision decisions amplify round-off; see the issue note)",
+@pytest.mark.parametrize(
+    "plus, minus",
+    [
+        ("seed_case2_sway_surge_0.toml", "seed_case4_sway_surge_180.toml"),
+        ("seed_case3_sway_surge_90.toml", "seed_case5_sway_surge_270.toml"),
+    ],
 )
-def test_phase_0_and_180_are_mirror_images(tmp_path: Path) -> None:
-    spacing, end = 0.02, 3 * PERIOD
-    case0, t0, p0 = run_with_mirror_probes("seed_case2_sway_surge_0.toml", spacing, end, True)
-    _, t1, p1 = run_with_mirror_probes("seed_case4_sway_surge_180.toml", spacing, end, False)
+def test_opposite_surge_phases_are_mirror_images(tmp_path: Path, plus: str, minus: str) -> None:
+    spacing, end = 0.02, 1.5 * PERIOD
+    case0, t0, p0 = run_with_mirror_probes(plus, spacing, end, True)
+    _, t1, p1 = run_with_mirror_probes(minus, spacing, end, False)
     assert np.array_equal(t0, t1)
     peak = np.abs(p1).max(axis=0)
     diff = np.abs(p0 - p1).max(axis=0)
     names = [p.name for p in case0.probes if p.name.startswith("B") and p.kind == "pressure"]
-    for n, d, pk in zip(names, diff, peak, strict=True):
-        print(f"\n{n}: peak {pk:.0f} Pa, largest mirror difference {d:.1f} Pa ({d / pk:.2%})")
+    print(f"\n{plus} mirrored vs {minus}, l0 = {spacing} m, {end:.2f} s")
+    for k, (n, d, pk) in enumerate(zip(names, diff, peak, strict=True)):
+        first = [p0[t0 <= PERIOD, k].max(), p1[t1 <= PERIOD, k].max()]
+        print(
+            f"{n}: peak {pk:.0f} Pa, largest mirror difference {d:.2g} Pa ({d / pk:.2%});"
+            f" first-period peaks {first[0]:.0f} / {first[1]:.0f} Pa"
+        )
 
     def draw(ax):  # type: ignore[no-untyped-def]
         for k, n in enumerate(names):
-            ax.plot(t1, p1[:, k], label=f"case 4 (180 deg), {n} at y = +B/2")
-            ax.plot(t0, p0[:, k], "--", label=f"case 2 (0 deg), {n} mirrored to y = -B/2")
+            ax.plot(t1, p1[:, k], label=f"{minus}: {n} at y = +B/2")
+            ax.plot(t0, p0[:, k], "--", label=f"{plus}: {n} mirrored to y = -B/2")
         ax.set_xlabel("t [s]")
         ax.set_ylabel("p [Pa]")
         ax.legend(fontsize=6)

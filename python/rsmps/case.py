@@ -160,6 +160,13 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "collision_coefficient": Key(
             "float", "", 0.2, "restitution of the collision model", UNIT_INTERVAL
         ),
+        "wall_clearance": Key(
+            "float",
+            "l0",
+            0.5,
+            "fluid closer than this to the plane of its nearest wall particle is put back (0: off)",
+            Range(0.0, True, 1.0, False),
+        ),
         "clamp_negative_pressure": Key("bool", "", True, "p < 0 set to 0 after the solve"),
         "pcg_tolerance": Key(
             "float", "", 1e-8, "relative residual |r|/|b| of the PCG", Range(0.0, False, 1.0, False)
@@ -419,6 +426,7 @@ class Solver:
     source_gamma: float
     collision_distance: float
     collision_coefficient: float
+    wall_clearance: float
     clamp_negative_pressure: bool
     pcg_tolerance: float
     pcg_max_iterations: int

@@ -65,6 +65,7 @@ const PARAM_KEYS: &[&str] = &[
     "source_gamma",
     "collision_distance",
     "collision_coefficient",
+    "wall_clearance",
     "clamp_negative_pressure",
     "pcg_tolerance",
     "pcg_max_iterations",
@@ -133,6 +134,7 @@ fn params<const D: usize>(d: &Bound<'_, PyDict>) -> PyResult<Params<D>> {
     opt!("source_gamma", p.source_gamma, f64);
     opt!("collision_distance", p.collision_distance, f64);
     opt!("collision_coefficient", p.collision_coefficient, f64);
+    opt!("wall_clearance", p.wall_clearance, f64);
     opt!("clamp_negative_pressure", p.clamp_negative_pressure, bool);
     opt!("pcg_tolerance", p.pcg.tolerance, f64);
     opt!("pcg_max_iterations", p.pcg.max_iterations, usize);
