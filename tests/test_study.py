@@ -8,6 +8,7 @@ import h5py
 import numpy as np
 import pytest
 from rsmps.case import load_case
+from rsmps.geometry import build_tank
 from rsmps.snapshots import nearest_snapshot, read_snapshot, snapshot_times
 from test_cli import rsmps
 
@@ -109,19 +110,23 @@ def test_snapshots_have_the_fluid_particles_at_the_chunk_ends(tmp_path):
     path.write_text(box_2d(), encoding="utf-8")
     case = load_case(path)
     rsmps.run(case, tmp_path / "out", progress=False)
-    particles = tmp_path / "out" / "particles.h5"
+    particles = tmp_path / "out" / "particles.vtkhdf"
     times = snapshot_times(particles)
     np.testing.assert_allclose(
         times, [0.0, 0.03, 0.05, 0.08, 0.1, 0.13, 0.15, 0.18, 0.2], atol=1e-9
     )
+    counts = build_tank(case).counts()
     with h5py.File(particles, "r") as f:
         n = int(f.attrs["n_fluid"])
         assert f.attrs["dimension"] == 2 and f.attrs["interval"] == 0.025
-        for k in range(len(times)):
-            g = f["snapshots"][str(k)]
-            assert g["positions"].shape == (n, 2)
-            assert g["pressure"].shape == (n,) and g["free_surface"].shape == (n,)
-            assert g["free_surface"].dtype == bool
+        root = f["VTKHDF"]
+        assert root["Steps"].attrs["NSteps"] == len(times)
+        np.testing.assert_array_equal(root["NumberOfPoints"][()], counts.fluid + counts.wall)
+        kind = root["PointData/kind"][()]
+        assert len(kind) == len(times) * (counts.fluid + counts.wall)
+        assert (
+            np.bincount(kind, minlength=3) == [n * len(times), counts.wall * len(times), 0]
+        ).all()
     assert n == 19 * 4  # 0.36 m / 0.02 m + 1 columns, 0.1 m / 0.02 m - 1 layers
     first, last = read_snapshot(particles, 0), read_snapshot(particles, len(times) - 1)
     assert first.positions[:, 1].max() < 0.1 and first.free_surface.any()
@@ -135,9 +140,9 @@ def test_no_snapshot_interval_writes_no_particles_file(tmp_path):
     path = tmp_path / "box.toml"
     path.write_text(box_2d(interval=0.0).replace("end = 0.2", "end = 0.03"), encoding="utf-8")
     (tmp_path / "out").mkdir()
-    (tmp_path / "out" / "particles.h5").write_bytes(b"stale")
+    (tmp_path / "out" / "particles.vtkhdf").write_bytes(b"stale")
     rsmps.run(path, tmp_path / "out", progress=False)
-    assert not (tmp_path / "out" / "particles.h5").exists()
+    assert not (tmp_path / "out" / "particles.vtkhdf").exists()
 
 
 def test_snapshot_after_keeps_only_the_window(tmp_path):
@@ -147,7 +152,7 @@ def test_snapshot_after_keeps_only_the_window(tmp_path):
     path.write_text(box_2d(interval=0.02), encoding="utf-8")
     rsmps.run(path, tmp_path / "out", progress=False, snapshot_after=0.15)
     np.testing.assert_allclose(
-        snapshot_times(tmp_path / "out" / "particles.h5"), [0.16, 0.18, 0.2], atol=1e-9
+        snapshot_times(tmp_path / "out" / "particles.vtkhdf"), [0.16, 0.18, 0.2], atol=1e-9
     )
 
 
@@ -169,7 +174,7 @@ def test_study_runs_the_folder_resumes_and_draws(study_dir, tmp_path):
         with h5py.File(out / stem / "results.h5", "r") as f:
             assert f["run"].attrs["status"] == "completed"
             assert json.loads(f["case"].asstr()[()])["time"]["end"] == 0.1
-        assert (out / stem / "particles.h5").is_file()
+        assert (out / stem / "particles.vtkhdf").is_file()
         for fig in ("pressure", "elevation", "snapshots"):
             assert (out / "plots" / f"{stem}_{fig}.png").stat().st_size > 1000
     assert "0 skipped" in r.stderr.splitlines()[-1]

@@ -1,4 +1,4 @@
-"""Figures of a run directory (results.h5, particles.h5) and of a study over several runs.
+"""Figures of a run directory (results.h5, particles.vtkhdf) and of a study over several runs.
 
 matplotlib is optional (`pip install matplotlib`, or the `plot` extra): it is imported on first
 use with the Agg backend, and its absence is a `PlotError` with the install hint.
@@ -6,10 +6,11 @@ use with the Agg backend, and its absence is a `PlotError` with the install hint
 Per run (`plot_run`):
 - `pressure.png`: the pressure probe histories, one panel per probe group (the letters of the
   probe name: A1, A2, A3 -> group A), each probe a line; `elevation.png` likewise for wave gauges.
-- `snapshots.png` (when particles.h5 exists): the particle snapshots nearest the two largest peaks
-  of the group-A-type probe (`peak_probe`) in the last excitation period (seed Figs. 3, 5, 6): 3D
-  a side view (x-z, seen from -y, coloured by pressure) and a top view of the free surface
-  (surface particles at (x, y), coloured by z); 2D the x-z plane coloured by pressure.
+- `snapshots.png` (when particles.vtkhdf exists): the fluid particles of the snapshots nearest
+  the two largest peaks of the group-A-type probe (`peak_probe`) in the last excitation period
+  (seed Figs. 3, 5, 6): 3D a side view (x-z, seen from -y, coloured by pressure) and a top view
+  of the free surface (surface particles at (x, y), coloured by z); 2D the x-z plane coloured by
+  pressure.
 
 Per study (`plot_phase_overlays`): for the sway + surge cases (the seed's cases 2-5: harmonic
 sway and surge only, told apart by the surge phase relative to sway in the resolved /case), one
@@ -223,7 +224,7 @@ def _save(plt: Any, fig: Any, path: Path) -> Path:
 
 def plot_snapshots(run: RunData, path: Path, probe: str | None = None) -> Path | None:
     """The snapshots nearest the two largest peaks of `probe` (default `peak_probe`) in the
-    last excitation period; None without particles.h5, snapshots or a pressure probe."""
+    last excitation period; None without particles.vtkhdf, snapshots or a pressure probe."""
     probe = probe or peak_probe(run)
     if probe is None or not run.particles.is_file():
         return None

@@ -1,19 +1,32 @@
-"""Particle snapshots: `particles.h5`, the fluid particles every `output.snapshot_interval` s.
+"""Particle snapshots: `particles.vtkhdf`, every `output.snapshot_interval` s, as temporal VTKHDF.
 
-Layout (tank frame, SI units):
+The file is VTKHDF 2.0 temporal PolyData (the VTK file-format documentation, "VTKHDF format
+specification": PolyData and Temporal Data), written with h5py alone and read by VTK's
+`vtkHDFReader` (VTK >= 9.3) and ParaView >= 5.12 (File > Open, then play the time steps).
+Each step holds the fluid and wall particles (dummy particles, the padding behind the walls,
+are left out), tank frame, SI units:
 
-- `/snapshots/<k>` (k = 0, 1, ... in time order), one group per snapshot, attribute `time` (s,
-  the simulated time the snapshot was really taken at) and datasets `positions` (N_fluid, D) m,
-  `pressure` (N_fluid,) Pa, `free_surface` (N_fluid,) bool. Positions and pressures are stored
-  as float32 (enough for pictures, half the size; at the seed's l0 = 5 mm a snapshot is ~9 MB).
-- root attributes: `interval` (s), `after` (s, no snapshot before this time), `dimension`,
-  `n_fluid`, `spacing` (m), `tank_size` (m).
+- `/VTKHDF`, attributes `Version` = (2, 0), `Type` = "PolyData".
+- `NumberOfPoints` (one entry per step) and `Points` (sum of them, 3) float32, m. A 2D case
+  (x, z) is written as points (x, z, 0): the tank lies in the x-y plane of the viewer, up is +y.
+- `Vertices`: one vertex cell per particle (`NumberOfCells`, `NumberOfConnectivityIds`: one
+  entry per step; `Offsets`: N + 1 entries per step, `Connectivity`: N per step, ids local to
+  the step). `Lines`, `Polygons`, `Strips` exist with zero cells (one offset 0 per step): VTK's
+  reader needs all four topology groups.
+- `PointData/velocity` (N, 3) float32 m/s (2D: (u, w, 0)), `pressure` float32 Pa, `kind` uint8
+  (0 fluid, 1 wall), `free_surface` uint8 (1 on the free surface).
+- `Steps`, attribute `NSteps`; datasets `Values` (time, s), `PartOffsets`, `NumberOfParts`
+  (one part per step), `PointOffsets`, `CellOffsets` and `ConnectivityIdOffsets` (NSteps, 4:
+  Vertices, Lines, Polygons, Strips), `PointDataOffsets/<array>`.
+- root attributes (outside /VTKHDF, ignored by VTK): `interval` (s), `after` (s, no snapshot
+  before this time), `dimension`, `n_fluid`, `n_points`, `spacing` (m), `tank_size` (m).
 
 The run loop advances the core in chunks (run.CHUNK_TIME); a snapshot falls due at t = k *
 interval and is taken at the first chunk end at or after that time (its real time is recorded).
 Once taken, the next due time is the first multiple of the interval after it, so an interval
-shorter than a chunk gives one snapshot per chunk. The file is flushed after every snapshot, so
-it stays readable after a crash, Ctrl-C or `kill`.
+shorter than a chunk gives one snapshot per chunk. Every dataset is resizable and appended; the
+step is recorded in `Steps` last and the file flushed, so after a crash, Ctrl-C or `kill -9` it
+holds every snapshot up to the last flush.
 """
 
 from __future__ import annotations
@@ -25,18 +38,42 @@ from typing import TYPE_CHECKING, Any
 
 import h5py
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
+
+from rsmps.geometry import DUMMY, FLUID
 
 if TYPE_CHECKING:
     from rsmps.case import Case
 
-FILE_NAME = "particles.h5"
+FILE_NAME = "particles.vtkhdf"
+VERSION = (2, 0)
+TOPOLOGIES = ("Vertices", "Lines", "Polygons", "Strips")
+"""The four PolyData cell groups, in the order of the (NSteps, 4) step offsets."""
+POINT_ARRAYS = ("velocity", "pressure", "kind", "free_surface")
 _EPS = 1e-9
 """s: tolerance on due times (chunk ends are sums of time steps)."""
+_CHUNK_ROWS = 1 << 16
+
+
+def _appendable(group: h5py.Group, name: str, dtype: Any, width: int = 0) -> h5py.Dataset:
+    """An empty dataset growing along its first axis; `width` > 0 gives (n, width)."""
+    shape = (0, width) if width else (0,)
+    maxshape = (None, width) if width else (None,)
+    chunks = (_CHUNK_ROWS, width) if width else (_CHUNK_ROWS,)
+    return group.create_dataset(name, shape=shape, maxshape=maxshape, chunks=chunks, dtype=dtype)
+
+
+def _append(dataset: h5py.Dataset, rows: ArrayLike) -> int:
+    """Append `rows` along axis 0; returns the row count before."""
+    data = np.asarray(rows, dtype=dataset.dtype)
+    n = dataset.shape[0]
+    dataset.resize(n + data.shape[0], axis=0)
+    dataset[n:] = data
+    return n
 
 
 class SnapshotWriter:
-    """Appends fluid-particle snapshots to `out_dir/particles.h5`; a context manager.
+    """Appends particle snapshots to `out_dir/particles.vtkhdf`; a context manager.
 
     `interval` 0 writes nothing (and creates no file). `after`: no snapshot before this time.
     """
@@ -51,6 +88,7 @@ class SnapshotWriter:
         self.count = 0
         self._next_due = self._due_at_or_after(after)
         self._h5: h5py.File | None = None
+        self._cells = dict.fromkeys(TOPOLOGIES, 0)
 
     @property
     def enabled(self) -> bool:
@@ -86,7 +124,33 @@ class SnapshotWriter:
         h5.attrs["dimension"] = self.case.dimension
         h5.attrs["spacing"] = self.case.spacing
         h5.attrs["tank_size"] = np.asarray(self.case.tank.size, dtype=np.float64)
-        h5.create_group("snapshots")
+        root = h5.create_group("VTKHDF")
+        root.attrs["Version"] = np.asarray(VERSION, dtype=np.int64)
+        root.attrs.create("Type", np.bytes_("PolyData"))  # fixed-length ASCII, as VTK writes it
+        _appendable(root, "NumberOfPoints", np.int64)
+        _appendable(root, "Points", np.float32, 3)
+        for name in TOPOLOGIES:
+            g = root.create_group(name)
+            for dataset in ("NumberOfCells", "NumberOfConnectivityIds", "Offsets", "Connectivity"):
+                _appendable(g, dataset, np.int64)
+        data = root.create_group("PointData")
+        _appendable(data, "velocity", np.float32, 3)
+        _appendable(data, "pressure", np.float32)
+        _appendable(data, "kind", np.uint8)
+        _appendable(data, "free_surface", np.uint8)
+        data["velocity"].attrs["units"] = "m/s"
+        data["pressure"].attrs["units"] = "Pa"
+        steps = root.create_group("Steps")
+        steps.attrs["NSteps"] = 0
+        for name in ("Values",):
+            _appendable(steps, name, np.float64)
+        for name in ("PartOffsets", "NumberOfParts", "PointOffsets"):
+            _appendable(steps, name, np.int64)
+        for name in ("CellOffsets", "ConnectivityIdOffsets"):
+            _appendable(steps, name, np.int64, len(TOPOLOGIES))
+        offsets = steps.create_group("PointDataOffsets")
+        for name in POINT_ARRAYS:
+            _appendable(offsets, name, np.int64)
         h5.flush()
 
     def due(self, t: float) -> bool:
@@ -102,21 +166,53 @@ class SnapshotWriter:
         return True
 
     def write(self, sim: Any) -> None:
-        """Append a snapshot of the fluid particles of `sim` at its current time."""
+        """Append a step with the fluid and wall particles of `sim` at its current time."""
         assert self._h5 is not None, "SnapshotWriter is not open"
         t = float(sim.time)
-        fluid = np.asarray(sim.kind) == 0
-        g = self._h5["snapshots"].create_group(str(self.count))
-        g.attrs["time"] = t
-        positions = np.asarray(sim.positions)[fluid]
-        g.create_dataset("positions", data=positions.astype(np.float32))
-        g.create_dataset("pressure", data=np.asarray(sim.pressures)[fluid].astype(np.float32))
-        g.create_dataset("free_surface", data=np.asarray(sim.free_surface)[fluid].astype(bool))
-        g["positions"].attrs["units"] = "m"
-        g["pressure"].attrs["units"] = "Pa"
-        self._h5.attrs["n_fluid"] = int(fluid.sum())
-        self._h5.flush()
+        kind = np.asarray(sim.kind)
+        keep = kind != DUMMY
+        n = int(keep.sum())
+        dim = self.case.dimension
+        points = np.zeros((n, 3), dtype=np.float32)
+        points[:, :dim] = np.asarray(sim.positions)[keep]
+        velocity = np.zeros((n, 3), dtype=np.float32)
+        velocity[:, :dim] = np.asarray(sim.velocities)[keep]
+
+        root = self._h5["VTKHDF"]
+        steps = root["Steps"]
+        # Step offsets: where this step's rows start in every appended dataset.
+        point_offset = _append(root["Points"], points)
+        _append(root["NumberOfPoints"], [n])
+        cell_offsets, connectivity_offsets = [], []
+        for name in TOPOLOGIES:
+            g = root[name]
+            cells = n if name == "Vertices" else 0
+            cell_offsets.append(self._cells[name])  # cells of the earlier steps
+            connectivity_offsets.append(_append(g["Connectivity"], np.arange(cells)))
+            self._cells[name] += cells
+            _append(g["Offsets"], np.arange(cells + 1))
+            _append(g["NumberOfCells"], [cells])
+            _append(g["NumberOfConnectivityIds"], [cells])
+        data = root["PointData"]
+        _append(data["velocity"], velocity)
+        _append(data["pressure"], np.asarray(sim.pressures)[keep])
+        _append(data["kind"], kind[keep])
+        _append(data["free_surface"], np.asarray(sim.free_surface)[keep])
+        # The step itself, last: a reader sees it only once its data are in place.
+        part = _append(steps["PartOffsets"], [self.count])
+        _append(steps["NumberOfParts"], [1])
+        _append(steps["PointOffsets"], [point_offset])
+        _append(steps["CellOffsets"], [cell_offsets])
+        _append(steps["ConnectivityIdOffsets"], [connectivity_offsets])
+        for name in POINT_ARRAYS:
+            _append(steps["PointDataOffsets"][name], [point_offset])
+        _append(steps["Values"], [t])
+        assert part == self.count
         self.count += 1
+        steps.attrs["NSteps"] = self.count
+        self._h5.attrs["n_points"] = n
+        self._h5.attrs["n_fluid"] = int((kind == FLUID).sum())
+        self._h5.flush()
         self._next_due = (math.floor(t / self.interval + _EPS) + 1) * self.interval
 
     def close(self) -> None:
@@ -126,7 +222,8 @@ class SnapshotWriter:
 
 
 class Snapshot:
-    """One snapshot read back: time (s), positions (N, D) m, pressure (N,) Pa, free_surface."""
+    """The fluid particles of one snapshot: time (s), positions (N, D) m, velocities (N, D) m/s,
+    pressure (N,) Pa, free_surface (N,) bool."""
 
     def __init__(
         self,
@@ -134,29 +231,53 @@ class Snapshot:
         positions: NDArray[np.float64],
         pressure: NDArray[np.float64],
         free_surface: NDArray[np.bool_],
+        velocities: NDArray[np.float64] | None = None,
     ) -> None:
         self.time = time
         self.positions = positions
         self.pressure = pressure
         self.free_surface = free_surface
+        self.velocities = velocities if velocities is not None else np.zeros_like(positions)
+
+
+def _steps(f: h5py.File) -> int:
+    """Number of complete steps: NSteps, bounded by what every step dataset holds."""
+    steps = f["VTKHDF/Steps"]
+    n = int(steps.attrs["NSteps"])
+    return min(n, len(steps["Values"]), len(steps["PointOffsets"]))
 
 
 def snapshot_times(path: str | Path) -> NDArray[np.float64]:
-    """The times (s) of the snapshots in `path` (particles.h5), in order."""
+    """The times (s) of the snapshots in `path` (particles.vtkhdf), in order."""
     with h5py.File(path, "r") as f:
-        snaps = f["snapshots"]
-        return np.array([snaps[str(k)].attrs["time"] for k in range(len(snaps))], dtype=float)
+        return np.asarray(f["VTKHDF/Steps/Values"][: _steps(f)], dtype=np.float64)
 
 
 def read_snapshot(path: str | Path, index: int) -> Snapshot:
-    """Snapshot number `index` of `path` (particles.h5)."""
+    """The fluid particles of snapshot number `index` of `path` (particles.vtkhdf)."""
     with h5py.File(path, "r") as f:
-        g = f["snapshots"][str(index)]
+        n_steps = _steps(f)
+        if not -n_steps <= index < n_steps:
+            raise IndexError(f"{path}: snapshot {index} of {n_steps}")
+        index %= n_steps
+        root = f["VTKHDF"]
+        steps = root["Steps"]
+        dim = int(f.attrs["dimension"])
+        start = int(steps["PointOffsets"][index])
+        count = int(root["NumberOfPoints"][int(steps["PartOffsets"][index])])
+
+        def rows(name: str) -> NDArray[Any]:
+            first = int(steps["PointDataOffsets"][name][index])
+            return np.asarray(root["PointData"][name][first : first + count])
+
+        fluid = rows("kind") == FLUID
+        points = np.asarray(root["Points"][start : start + count], dtype=np.float64)
         return Snapshot(
-            float(g.attrs["time"]),
-            g["positions"][()].astype(np.float64),
-            g["pressure"][()].astype(np.float64),
-            g["free_surface"][()].astype(bool),
+            float(steps["Values"][index]),
+            points[fluid, :dim],
+            rows("pressure")[fluid].astype(np.float64),
+            rows("free_surface")[fluid].astype(bool),
+            rows("velocity")[fluid, :dim].astype(np.float64),
         )
 
 

@@ -9,7 +9,7 @@
   snapshots are kept for the last excitation period only (plus two intervals), where the
   figures look for the pressure peaks (at the seed's l0 = 5 mm one snapshot is ~9 MB).
 - Resume: a case is skipped when `OUT/<stem>/results.h5` has status "completed" for the same
-  resolved case (the /case JSON) and, if snapshots are wanted, particles.h5 exists; anything
+  resolved case (the /case JSON) and, if snapshots are wanted, particles.vtkhdf exists; anything
   else is run again from t = 0.
 - A case failing with a SolverError does not stop the others; the study then ends with a
   StudyError naming the failed cases (after drawing the figures of the completed ones).
