@@ -20,7 +20,7 @@ import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any
 
 import h5py
 import numpy as np
@@ -30,6 +30,7 @@ from rsmps.case import Case, load_case
 from rsmps.errors import CaseError, RsmpsError, SolverError
 from rsmps.geometry import Particles, build_tank
 from rsmps.output import ResultsWriter
+from rsmps.progress import Progress
 from rsmps.snapshots import SnapshotWriter
 
 if TYPE_CHECKING:
@@ -37,8 +38,6 @@ if TYPE_CHECKING:
 
 CHUNK_TIME = 0.01
 """s of simulated time between two drains of the probe buffer (and progress updates)."""
-_PROGRESS_INTERVAL_NO_TTY = 10.0
-"""s of wall time between progress lines when stderr is not a terminal."""
 
 _threads_fixed: str | None = None
 """RAYON_NUM_THREADS when the first Simulation of this process was created."""
@@ -182,42 +181,6 @@ class Result:
             return probes[name]["time"][()], probes[name]["value"][()]
 
 
-class _Progress:
-    """One status line on stderr: simulated time, steps/s, PCG iterations, ETA."""
-
-    def __init__(self, end: float, stream: IO[str], enabled: bool) -> None:
-        self.end = end
-        self.stream = stream
-        self.enabled = enabled
-        self.tty = enabled and stream.isatty()
-        self.last_print = -math.inf
-
-    def update(self, t: float, steps: int, pcg: int, wall: float, final: bool = False) -> None:
-        if not self.enabled:
-            return
-        if not self.tty and not final and wall - self.last_print < _PROGRESS_INTERVAL_NO_TTY:
-            return
-        self.last_print = wall
-        rate = steps / wall if wall > 0 else 0.0
-        eta = (self.end - t) * wall / t if t > 0 else math.inf
-        eta_text = _clock(eta) if math.isfinite(eta) else "?"
-        width = len(f"{self.end:.3f}")
-        line = (
-            f"t = {t:{width}.3f}/{self.end:.3f} s  {rate:7.1f} steps/s  PCG {pcg:4d} it  "
-            f"ETA {eta_text}"
-        )
-        if self.tty:
-            self.stream.write("\r" + line + ("\n" if final else ""))
-        else:
-            self.stream.write(line + "\n")
-        self.stream.flush()
-
-
-def _clock(seconds: float) -> str:
-    s = int(round(seconds))
-    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}"
-
-
 def run(
     case: Case | str | Path,
     out_dir: str | Path,
@@ -225,11 +188,13 @@ def run(
     threads: int | None = None,
     progress: bool = True,
     snapshot_after: float = 0.0,
+    verbose: bool = False,
 ) -> Result:
     """Run `case` to its end time, writing results.h5 and probes.csv into `out_dir`, and
-    particles.h5 when `output.snapshot_interval` > 0 (rsmps.snapshots).
+    particles.vtkhdf when `output.snapshot_interval` > 0 (rsmps.snapshots).
 
-    `threads`: rayon threads (see the module docstring). `progress`: a status line on stderr.
+    `threads`: rayon threads (see the module docstring). `progress`: a status line on stderr
+    (rsmps.progress); `verbose`: a line per chunk and one per snapshot instead.
     `snapshot_after`: s, no particle snapshot before this time (the study keeps only the last
     period).
     Raises `CaseError`, `SolverError` (numerical trouble, with time, step, particle and value) or
@@ -240,7 +205,7 @@ def run(
     out_dir = Path(out_dir)
     end = case.time.end
     n_chunks = max(1, math.ceil(end / CHUNK_TIME - 1e-9))
-    bar = _Progress(end, sys.stderr, progress)
+    bar = Progress(end, sys.stderr, enabled=progress, verbose=verbose)
     start = _time.perf_counter()
     with (
         ResultsWriter(out_dir, case, threads=effective_threads(threads)) as writer,
@@ -281,10 +246,11 @@ def run(
                 with contextlib.suppress(Exception):
                     record()
                 raise
-            last = record()
+            record()
             with _sigint_deferred():
-                snapshots.maybe_write(sim)
-            bar.update(float(sim.time), writer.steps, last, writer.wall_time_s, final=i == n_chunks)
+                if snapshots.maybe_write(sim):
+                    bar.note(f"snapshot {snapshots.count} at t = {float(sim.time):.4g} s")
+            bar.update(sim, writer.steps, writer.wall_time_s, final=i == n_chunks)
     return Result(
         out_dir=out_dir,
         results=writer.results_path,
