@@ -1,8 +1,12 @@
 """The command line: `rsmps run CASE.toml`, `rsmps info CASE.toml`, `rsmps study CASE_DIR`,
 `rsmps plot RUN_DIR` (also `python -m rsmps`).
 
-Exit codes: 0 success; 2 bad input or solver failure (one line `rsmps: error: ...` on stderr, no
-traceback); 130 interrupted by Ctrl-C.
+Exit codes: 0 success; 2 bad input (command line or case file) or solver failure (one line
+`rsmps: error: ...` on stderr, no traceback); 130 interrupted by Ctrl-C.
+
+`--set KEY=VALUE` overrides any case key by its dotted name (`time.end`, `motion.sway.amplitude`,
+`probes[0].radius`); VALUE is read as a TOML value (`0.5`, `true`, `[0.4, 0.0, 0.06]`,
+`{ amplitude = 0.01, omega = 5.0 }`) and, if it is none, taken as a string (`sum`).
 """
 
 from __future__ import annotations
@@ -10,19 +14,59 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import tomllib
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 from rsmps._version import __version__
 from rsmps.case import BYTES_PER_PARTICLE, Case, load_case
-from rsmps.errors import RsmpsError
-from rsmps.geometry import build_tank
+from rsmps.errors import CaseError, RsmpsError
+from rsmps.geometry import build_tank, count_particles
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with the usage errors as one line `rsmps: error: ...` and exit code 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"rsmps: error: {message} (see `{self.prog} --help`)\n")
+
+
+def parse_value(text: str) -> Any:
+    """A `--set` value: a TOML value (number, boolean, string in quotes, array, inline table),
+    else the text itself as a string."""
+    try:
+        parsed = tomllib.loads(f"value = {text}")
+    except tomllib.TOMLDecodeError:
+        return text
+    return parsed["value"] if list(parsed) == ["value"] else text
+
+
+def parse_sets(items: Sequence[str] | None) -> dict[str, Any]:
+    """`--set KEY=VALUE` options as the `set` overrides of `load_case`."""
+    out: dict[str, Any] = {}
+    for item in items or ():
+        key, sep, text = item.partition("=")
+        if not sep or not key.strip():
+            raise CaseError(f"--set {item!r}: expected KEY=VALUE, e.g. --set time.end=0.5")
+        out[key.strip()] = parse_value(text.strip())
+    return out
+
+
+def _add_set(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="override a case key by its dotted name, e.g. --set time.end=0.5 --set "
+        "motion.sway.amplitude=0.01 (repeatable; VALUE is read as TOML, else as a string; "
+        "keys: docs/case-file.md)",
+    )
 
 
 def _parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="rsmps",
         description="MPS liquid-sloshing solver. Case files: see README.md and cases/*.toml.",
     )
@@ -37,11 +81,22 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--spacing", type=float, metavar="L0", help="override particles.spacing, m")
     run.add_argument("--end", type=float, metavar="T", help="override time.end, s")
     run.add_argument("--threads", type=int, metavar="N", help="solver threads (default: all)")
+    _add_set(run)
+    talk = run.add_mutually_exclusive_group()
+    talk.add_argument("-q", "--quiet", action="store_true", help="no progress line")
+    talk.add_argument(
+        "-v",
+        "--verbose",
+        action="store_true",
+        help="the particle counts first, then a progress line per output chunk (0.01 s) with "
+        "the step, Courant number and surface particles, and a line per snapshot",
+    )
     run.set_defaults(func=_run)
 
     info = sub.add_parser("info", help="particle counts, n0, lambda, memory, steps; no run")
     info.add_argument("case", type=Path, metavar="CASE.toml")
     info.add_argument("--spacing", type=float, metavar="L0", help="override particles.spacing, m")
+    _add_set(info)
     info.set_defaults(func=_info)
 
     study = sub.add_parser(
@@ -105,9 +160,17 @@ def _plot(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace) -> int:
     from rsmps.run import run
 
-    case = load_case(args.case, spacing=args.spacing, end=args.end)
+    case = load_case(args.case, spacing=args.spacing, end=args.end, set=parse_sets(args.set))
     out = args.out if args.out is not None else Path("runs") / args.case.stem
-    result = run(case, out, threads=args.threads)
+    if args.verbose:
+        c = count_particles(case)
+        print(
+            f"rsmps: {case.name} ({case.dimension}D): {c.total:,} particles (fluid {c.fluid:,}, "
+            f"wall {c.wall:,}, dummy {c.dummy:,}), dt = {case.time.step:g} s, "
+            f"{case.time.steps:,} steps to t = {case.time.end:g} s; output in {out}",
+            file=sys.stderr,
+        )
+    result = run(case, out, threads=args.threads, progress=not args.quiet, verbose=args.verbose)
     print(
         f"rsmps: {result.status}: {result.steps} steps in {result.wall_time:.1f} s; "
         f"results in {result.results}",
@@ -121,7 +184,7 @@ def _vec(v: Sequence[float]) -> str:
 
 
 def _info(args: argparse.Namespace) -> int:
-    case = load_case(args.case, spacing=args.spacing)
+    case = load_case(args.case, spacing=args.spacing, set=parse_sets(args.set))
     particles = build_tank(case)
     lat = particles.lattice
     counts = particles.counts()
@@ -230,13 +293,17 @@ def _one_line(e: BaseException) -> str:
 
 
 def _end_progress_line(args: argparse.Namespace) -> None:
-    if args.command in ("run", "study") and sys.stderr.isatty():
+    quiet = getattr(args, "quiet", False)
+    if args.command in ("run", "study") and not quiet and sys.stderr.isatty():
         print(file=sys.stderr)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the `rsmps` command; returns the exit code."""
-    args = _parser().parse_args(argv)
+    try:
+        args = _parser().parse_args(argv)
+    except SystemExit as e:  # --help, --version, or a usage error already printed
+        return 0 if e.code is None else e.code if isinstance(e.code, int) else 2
     warnings.showwarning = _show_warning
     try:
         return int(args.func(args))
