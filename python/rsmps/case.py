@@ -81,6 +81,8 @@ class Range:
 POSITIVE = Range(0.0)
 NON_NEGATIVE = Range(0.0, low_inclusive=True)
 UNIT_INTERVAL = Range(0.0, True, 1.0, True)
+RE_RANGE = Range(1.0, False, 6.0, True)
+"""Effective radii, l0: the core accepts (1, 6]."""
 
 
 @dataclass(frozen=True)
@@ -128,13 +130,13 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
     "solver": {
         "re_number_density": Key(
-            "float", "l0", 2.1, "radius for n, free surface, collision", Range(1.0)
+            "float", "l0", 2.1, "radius for n, free surface, collision", RE_RANGE
         ),
         "re_gradient": Key(
-            "float", "l0", 2.1, "radius for the pressure gradient and divergence", Range(1.0)
+            "float", "l0", 2.1, "radius for the pressure gradient and divergence", RE_RANGE
         ),
         "re_laplacian": Key(
-            "float", "l0", 2.1, "radius for the Laplacian (viscosity, PPE)", Range(1.0)
+            "float", "l0", 2.1, "radius for the Laplacian (viscosity, PPE)", RE_RANGE
         ),
         "gradient_model": Key(
             "str",
@@ -266,7 +268,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
             "float",
             "s",
             0.0,
-            "time between particle snapshots (particles.h5), 0 = none",
+            "time between particle snapshots (particles.vtkhdf), 0 = none",
             NON_NEGATIVE,
         ),
     },
@@ -322,7 +324,21 @@ PROBE_WALL_TOLERANCE = 0.5
 MIN_FLUID_PARTICLES = 8
 BYTES_PER_PARTICLE = 1024
 """Memory budget per particle used to reject spacings too fine for the machine."""
-MAX_MEMORY_BYTES = 20 * 1024**3
+
+
+def _machine_memory() -> int:
+    """Physical memory of this machine, bytes (20 GiB where the OS does not tell)."""
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE")) * int(os.sysconf("SC_PHYS_PAGES"))
+    except (AttributeError, ValueError, OSError):
+        return 20 * 1024**3
+
+
+MAX_MEMORY_BYTES = _machine_memory()
+"""A case needing more than this (particles x BYTES_PER_PARTICLE) is rejected before any array
+is built: the machine's physical memory."""
+MAX_STEPS = 10**9
+"""More time steps than this (time.end / time.step) is an error, not a run."""
 _NAME_RE = re.compile(r"^[A-Za-z0-9_.\-]+$")
 
 
@@ -628,13 +644,18 @@ def load_case(path: str | Path, *, set: Mapping[str, Any] | None = None, **overr
     `set` by dotted name (`{"time.end": 1.0}`); a value of None leaves the key alone. Raises
     `CaseError` for any invalid content and `OSError` when the file cannot be read.
     """
-    path = Path(path)
-    label = str(path)
-    text = path.read_text(encoding="utf-8")
+    path_of_file = Path(path)
+    label = str(path_of_file)
+    try:
+        text = path_of_file.read_text(encoding="utf-8")
+    except UnicodeDecodeError as e:
+        raise CaseError(f"{label}: not a text file in UTF-8 (byte {e.start}): {e.reason}") from None
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise CaseError(f"{label}: invalid TOML: {e}") from None
+    except RecursionError:
+        raise CaseError(f"{label}: invalid TOML: arrays or tables nested too deeply") from None
 
     dotted: dict[str, Any] = {}
     for name, value in overrides.items():
@@ -647,18 +668,81 @@ def load_case(path: str | Path, *, set: Mapping[str, Any] | None = None, **overr
         if value is not None:
             dotted[key] = value
     raw = copy.deepcopy(raw)
+    overridden = []
     for key, value in dotted.items():
-        section, _, name = key.partition(".")
-        if section not in SCHEMA or section in ARRAY_SECTIONS or name not in SCHEMA[section]:
-            allowed = ", ".join(
-                f"{s}.{k}" for s in SCHEMA if s not in ARRAY_SECTIONS for k in SCHEMA[s]
-            )
-            raise CaseError(f"{label}: cannot override {key!r}; allowed: {allowed}")
-        table = raw.setdefault(section, {})
-        if not isinstance(table, dict):
-            raise CaseError(f"{label}: {section} = {_fmt(table)}: expected a table [{section}]")
-        table[name] = value
-    return _Validator(label, path, frozenset(dotted)).case(raw)
+        where = _override_path(label, key, value)
+        _apply_override(label, raw, where, value)
+        overridden.append(_dotted(where))
+    return _Validator(label, path_of_file, frozenset(overridden)).case(raw)
+
+
+_INDEXED = re.compile(r"^([a-z_]+)\[(\d+)\]$")
+"""`probes[0]`: one table of an array section."""
+
+
+def _dotted(path: list[str | int]) -> str:
+    """The dotted name of an override path, as the validator names keys: probes[0].radius."""
+    out = str(path[0])
+    for part in path[1:]:
+        out += f"[{part}]" if isinstance(part, int) else f".{part}"
+    return out
+
+
+def _override_path(label: str, key: str, value: Any) -> list[str | int]:
+    """The path into the raw TOML dict of the dotted `key`; CaseError naming it if unknown."""
+
+    def unknown(problem: str) -> CaseError:
+        return CaseError(f"{label}: cannot override {key!r} (= {_short(value)}): {problem}")
+
+    head, *rest = key.split(".")
+    m = _INDEXED.match(head)
+    if m is not None and m.group(1) in ARRAY_SECTIONS:
+        section, path = m.group(1), [m.group(1), int(m.group(2))]
+    elif head in SCHEMA and head not in ARRAY_SECTIONS:
+        section, path = head, [head]
+    elif head in ARRAY_SECTIONS:
+        raise unknown(f"name one table of the array, e.g. {head}[0].{next(iter(SCHEMA[head]))}")
+    else:
+        sections = ", ".join(s + ("[i]" if s in ARRAY_SECTIONS else "") for s in SCHEMA)
+        raise unknown(f"no section {head!r}; sections: {sections}")
+    keys = SCHEMA[section]
+    if not rest or rest[0] not in keys:
+        what = f"no key {rest[0]!r} in [{section}]" if rest else "name a key"
+        raise unknown(f"{what}; its keys: " + ", ".join(keys))
+    name, *sub = rest
+    kind = keys[name].type
+    if sub:
+        allowed: tuple[str, ...] = ()
+        if kind == "harmonic":
+            allowed = tuple(HARMONIC)
+        elif kind in ("columns", "scales"):
+            allowed = TABLE_COLUMNS
+        if not allowed:
+            raise unknown(f"{section}.{name} is not a table")
+        if len(sub) > 1 or sub[0] not in allowed:
+            raise unknown(f"{section}.{name} has the keys " + ", ".join(allowed))
+    return path + rest
+
+
+def _apply_override(label: str, raw: dict[str, Any], path: list[str | int], value: Any) -> None:
+    """Set `value` at `path` in the raw TOML dict, creating the tables on the way."""
+    node: Any = raw
+    for i, part in enumerate(path[:-1]):
+        where = _dotted(path[: i + 1])
+        if isinstance(part, int):
+            if not isinstance(node, list) or part >= len(node):
+                count = len(node) if isinstance(node, list) else 0
+                raise CaseError(
+                    f"{label}: cannot override {_dotted(path)!r}: the case has {count} "
+                    f"[[{path[0]}]] tables"
+                )
+            node = node[part]
+        else:
+            default: Any = [] if i == 0 and isinstance(path[1], int) else {}
+            node = node.setdefault(part, default)
+        if isinstance(path[i + 1], str) and not isinstance(node, dict):
+            raise CaseError(f"{label}: {where} = {_short(node)}: expected a table to override in")
+    node[path[-1]] = value
 
 
 class _Validator:
@@ -673,15 +757,19 @@ class _Validator:
     # -- messages ------------------------------------------------------------------------------
 
     def fail(self, key: str, value: Any, problem: str) -> CaseError:
-        origin = " (from override)" if key in self.overridden else ""
+        related = (
+            k == key or k.startswith((key + ".", key + "[")) or key.startswith((k + ".", k + "["))
+            for k in self.overridden
+        )
+        origin = " (from override)" if any(related) else ""
         return CaseError(f"{self.label}: {key} = {_fmt(value)}{origin}: {problem}")
 
     def check_keys(self, where: str, table: dict[str, Any], allowed: Mapping[str, Any]) -> None:
-        for name in table:
+        for name, value in table.items():
             if name not in allowed:
                 raise CaseError(
-                    f"{self.label}: unknown key {where}.{name}; allowed keys in {where}: "
-                    + ", ".join(allowed)
+                    f"{self.label}: unknown key {where}.{name} = {_short(value)}; allowed keys "
+                    f"in {where}: " + ", ".join(allowed)
                 )
 
     # -- typed values --------------------------------------------------------------------------
@@ -777,10 +865,10 @@ class _Validator:
     # -- the case ------------------------------------------------------------------------------
 
     def case(self, raw: dict[str, Any]) -> Case:
-        for name in raw:
+        for name, value in raw.items():
             if name not in SCHEMA:
                 raise CaseError(
-                    f"{self.label}: unknown section [{name}]; allowed sections: "
+                    f"{self.label}: unknown section [{name}] = {_short(value)}; allowed sections: "
                     + ", ".join(SCHEMA)
                 )
         head_raw = raw.get("case", {})
@@ -799,6 +887,13 @@ class _Validator:
         time = Time(**self.filled("time", "time", self.section("time", raw.get("time", {}))))
         if time.step > time.end:
             raise self.fail("time.step", time.step, f"must not exceed time.end = {_fmt(time.end)}")
+        if time.end / time.step > MAX_STEPS:
+            raise self.fail(
+                "time.step",
+                time.step,
+                f"gives {time.end / time.step:.3g} steps to time.end = {_fmt(time.end)} s, "
+                f"more than {MAX_STEPS:.0e}",
+            )
         solver = Solver(
             **self.filled("solver", "solver", self.section("solver", raw.get("solver", {})))
         )
@@ -817,6 +912,7 @@ class _Validator:
                 output["probe_rate"],
                 f"exceeds one sample per step (1 / time.step = {1.0 / time.step:g} Hz)",
             )
+        self.lattice_bound(tank, spacing, solver.re_number_density)
         lattice = geometry.Lattice.of(tank.size, tank.closed, spacing, solver.re_number_density)
         obstacles = self.obstacles(raw.get("obstacles", []), tank, lattice)
         motion = self.motion(raw["motion"], time) if "motion" in raw else None
@@ -1223,10 +1319,36 @@ class _Validator:
                     "surface height from the tank bottom)",
                 )
 
+    def too_many(self, key: str, value: Any, count: float, what: str) -> CaseError:
+        need = count * BYTES_PER_PARTICLE
+        return self.fail(
+            key,
+            value,
+            f"{what} {count:,.0f} particles, about {need / 1024**3:,.3g} GiB at "
+            f"{BYTES_PER_PARTICLE} B each (limit {MAX_MEMORY_BYTES / 1024**3:.3g} GiB, this "
+            "machine's memory): use a larger spacing",
+        )
+
+    def lattice_bound(self, tank: Tank, spacing: float, re: float) -> None:
+        """Reject a lattice too large for memory before any array of it is built: every axis
+        has a wall with `dummy_layers` layers behind it, at least (layers + 1) x the product of
+        the other axes' node counts particles."""
+        n = [s / spacing + 1.0 for s in tank.size]
+        layers = geometry.dummy_layers_for(re) + 1.0
+        bound = max(layers * math.prod(n[:a] + n[a + 1 :]) for a in range(len(n)))
+        if not bound * BYTES_PER_PARTICLE <= MAX_MEMORY_BYTES:  # also catches inf and nan
+            raise self.too_many("particles.spacing", spacing, bound, "gives the walls at least")
+
     def particle_count(self, case: Case) -> None:
-        counts = geometry.count_particles(case)
         spacing = case.spacing
         key = "particles.spacing"
+        lattice = geometry.lattice_of(case)
+        for i, block in enumerate(case.obstacles):
+            lo, hi = lattice.snap_box(block.min, block.max)
+            nodes = math.prod(b - a + 1 for a, b in zip(lo, hi, strict=True))
+            if nodes * BYTES_PER_PARTICLE > MAX_MEMORY_BYTES:
+                raise self.too_many(f"obstacles[{i}]", block.min, nodes, "holds")
+        counts = geometry.count_particles(case)
         if counts.fluid < MIN_FLUID_PARTICLES:
             raise self.fail(
                 key,
@@ -1234,15 +1356,8 @@ class _Validator:
                 f"gives {counts.fluid} fluid particles, at least {MIN_FLUID_PARTICLES} are needed: "
                 "use a smaller spacing",
             )
-        total = counts.total
-        if total * BYTES_PER_PARTICLE > MAX_MEMORY_BYTES:
-            raise self.fail(
-                key,
-                spacing,
-                f"gives {total:,} particles, about {total * BYTES_PER_PARTICLE / 1024**3:.0f} GiB "
-                f"at {BYTES_PER_PARTICLE} B each (limit {MAX_MEMORY_BYTES / 1024**3:.0f} GiB): "
-                "use a larger spacing",
-            )
+        if counts.total * BYTES_PER_PARTICLE > MAX_MEMORY_BYTES:
+            raise self.too_many(key, spacing, counts.total, "gives")
 
 
 def _box(lo: list[float] | tuple[float, ...], hi: list[float] | tuple[float, ...]) -> str:
@@ -1262,3 +1377,9 @@ def _fmt(value: Any) -> str:
     if isinstance(value, float):
         return repr(value)
     return str(value)
+
+
+def _short(value: Any, limit: int = 60) -> str:
+    """`_fmt(value)`, cut to about `limit` characters for messages."""
+    text = _fmt(value)
+    return text if len(text) <= limit else text[: limit - 4] + " ..."
