@@ -4,7 +4,7 @@ PY      := $(VENV)/bin/python
 STAMP   := $(VENV)/.deps-installed
 CASE    ?= cases/dam_break_2d.toml
 OUT     ?= runs/demo
-PYDEPS  := maturin numpy h5py pytest ruff mypy matplotlib
+PYDEPS  := maturin numpy h5py pytest ruff mypy matplotlib hypothesis vtk
 
 .PHONY: demo dev test test-fast test-slow lint fmt bench clean
 
