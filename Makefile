@@ -6,7 +6,7 @@ CASE    ?= cases/dam_break_2d.toml
 OUT     ?= runs/demo
 PYDEPS  := maturin numpy h5py pytest ruff mypy matplotlib hypothesis vtk
 
-.PHONY: demo dev test test-fast test-slow lint fmt bench clean
+.PHONY: demo dev test test-fast test-slow lint fmt bench docs clean
 
 $(PY):
 	python3 -m venv $(VENV)
@@ -45,6 +45,10 @@ fmt: $(STAMP)
 	cargo fmt --all
 	$(VENV)/bin/ruff format python tests
 	$(VENV)/bin/ruff check --fix python tests
+
+## docs: write docs/case-file.md from the case-file schema (a test checks it is current)
+docs: $(STAMP)
+	PYTHONPATH=python $(PY) -m rsmps.casedoc docs/case-file.md
 
 ## bench: SPEC §7 benchmarks B1 and B2, printing their figures
 bench: dev
