@@ -400,3 +400,86 @@ def test_pressure_probe_buried_in_an_obstacle_is_rejected(write_case):
     flush = "\n[[obstacles]]\nmin = [-0.2, 0.0]\nmax = [-0.1, 0.08]\n"
     with pytest.raises(CaseError, match=r"probe 'P1' is inside obstacles\[0\]"):
         load_case(write_case(CASE_2D + flush))  # P1 on the wall x = -0.2 behind the box
+
+
+BLOCK = "\n[fluid]\nblocks = [{ min = [-0.3, 0.0], max = [0.0, 0.1] }]\n"
+
+
+@pytest.mark.parametrize(
+    ("edit", "needle"),
+    [
+        (("depth = 0.1", "depth = 0.1\ndept = 0.2"), "unknown key fluid.dept = 0.2"),
+        (("[fluid]", "[fluids]\nx = 1\n[fluid]"), "unknown section [fluids] = { x = 1 }"),
+        (('kind = "pressure"', 'kind = "pressure"\nradiu = 0.1'), "probes[0].radiu = 0.1"),
+        (("spacing = 0.01", 'spacing = "fine"'), 'particles.spacing = "fine": expected a number'),
+        (("closed = true", "closed = 1"), "tank.closed = 1: expected true or false"),
+        (("depth = 0.1", "depth = 0.1\ndensity = -5"), "fluid.density = -5: must be > 0"),
+        (("[time]", "[solver]\nre_laplacian = 7.0\n[time]"), "solver.re_laplacian = 7.0: must be"),
+        (("[time]", '[solver]\npreconditioner = "ilu"\n[time]'), 'preconditioner = "ilu"'),
+        (("[-0.2, 0.05]", "[0.5, 0.05]"), "probes[0].position = [0.5, 0.05]: probe 'P1' is not"),
+        (("depth = 0.1", "depth = 0.5"), "fluid.depth = 0.5: fluid outside the tank"),
+        (
+            ("[fluid]\ndepth = 0.1", BLOCK),
+            "fluid.blocks[0] = { min = [-0.3, 0.0], max = [0.0, 0.1]",
+        ),
+        (("end = 0.5", "end = 0.5\nstep = 1e-12"), "time.step = 1e-12: gives 5e+11 steps"),
+        (("spacing = 0.01", "spacing = 1e-300"), "particles.spacing = 1e-300: gives the walls"),
+        (("size = [0.4, 0.3]", "size = [1e300, 1e300]"), "particles.spacing = 0.01: gives the"),
+    ],
+)
+def test_errors_name_the_file_the_key_and_the_value(write_case, edit, needle):
+    path = write_case(replace(CASE_2D, *edit))
+    with pytest.raises(CaseError) as e:
+        load_case(path)
+    message = str(e.value)
+    assert message.startswith(f"{path}: ") and "\n" not in message
+    assert needle in message
+
+
+def test_gauge_outside_the_tank_names_the_value(write_case):
+    gauge = '\n[[probes]]\nname = "W"\nkind = "elevation"\nposition = [0.25]\n'
+    with pytest.raises(
+        CaseError, match=r"probes\[1\]\.position = \[0\.25\]: wave gauge 'W' is not"
+    ):
+        load_case(write_case(CASE_2D + gauge))
+
+
+def test_a_huge_tank_is_rejected_before_any_array_is_built(write_case, monkeypatch):
+    """1e6 m at 1 mm would be 1e9 nodes per axis: the bound is checked from the numbers alone."""
+    import rsmps.geometry
+
+    def no_arrays(*args, **kwargs):
+        raise AssertionError("count_particles called for a case that cannot fit in memory")
+
+    monkeypatch.setattr(rsmps.geometry, "count_particles", no_arrays)
+    huge = replace(replace(CASE_3D, "[0.2, 0.1, 0.15]", "[1e6, 1e6, 10.0]"), "0.01", "0.001")
+    with pytest.raises(CaseError, match=r"particles\.spacing = 0\.001: gives the walls at least"):
+        load_case(write_case(huge))
+    obstacle = CASE_3D + "\n[[obstacles]]\nmin = [-0.05, -0.05, 0.0]\nmax = [0.05, 0.05, 0.1]\n"
+    monkeypatch.setattr("rsmps.case.MAX_MEMORY_BYTES", 1200 * 1024)  # walls 1,008 fit
+    with pytest.raises(
+        CaseError, match=r"obstacles\[0\] = \[-0\.05, -0\.05, 0\.0\]: holds 1,331 particles"
+    ):
+        load_case(write_case(obstacle))
+
+
+def test_nested_overrides_reach_harmonics_and_probes(write_case):
+    text = CASE_2D + "\n[motion]\nsway = { amplitude = 0.005, omega = 8.0 }\n"
+    case = load_case(
+        write_case(text), set={"motion.sway.amplitude": 0.01, "probes[0].radius": 0.03}
+    )
+    assert case.motion is not None and case.motion.harmonics[0].amplitude == 0.01
+    assert case.motion.harmonics[0].omega == 8.0 and case.probes[0].radius == 0.03
+    with pytest.raises(CaseError, match=r"motion\.sway\.omega = -1\.0 \(from override\)"):
+        load_case(write_case(text), set={"motion.sway.omega": -1.0})
+    with pytest.raises(CaseError, match=r"motion\.heave = \{ amplitude = 0\.01 \} \(from override"):
+        load_case(write_case(text), set={"motion.heave.amplitude": 0.01})
+    with pytest.raises(CaseError, match=r"probes\[0\]\.radius = 0 \(from override\): must be > 0"):
+        load_case(write_case(text), set={"probes[0].radius": 0})
+
+
+def test_a_file_that_is_not_utf8_is_a_case_error(tmp_path):
+    path = tmp_path / "binary.toml"
+    path.write_bytes(b'[case]\nname = "\xff\xfe"\n')
+    with pytest.raises(CaseError, match="not a text file in UTF-8"):
+        load_case(path)
