@@ -483,3 +483,45 @@ def test_a_file_that_is_not_utf8_is_a_case_error(tmp_path):
     path.write_bytes(b'[case]\nname = "\xff\xfe"\n')
     with pytest.raises(CaseError, match="not a text file in UTF-8"):
         load_case(path)
+
+
+# Regressions found by tests/test_fuzz_case.py.
+
+
+def test_probe_kind_that_is_not_a_string_is_a_case_error(write_case):
+    """`kind = []` raised TypeError (unhashable list) instead of naming the key."""
+    with pytest.raises(CaseError, match=r"probes\[0\]\.kind = \[\]: unknown probe kind"):
+        load_case(write_case(replace(CASE_2D, 'kind = "pressure"', "kind = []")))
+
+
+@pytest.mark.parametrize(
+    ("edit", "needle"),
+    [
+        (("depth = 0.1", 'depth = 0.1\n"0\\n" = false'), r'unknown key fluid."0\n" = false'),
+        (('name = "box 2d"', 'name = { "a\\nb" = 1 }'), r'case.name = { "a\nb" = 1 }'),
+        (('name = "P1"', 'name = "P1\\n"'), r'probes[0].name = "P1\n": use letters'),
+    ],
+)
+def test_keys_and_values_with_newlines_stay_on_one_line(write_case, edit, needle):
+    """A quoted TOML key or a value with a newline broke the one-line message (and "P1\\n"
+    passed the probe-name check)."""
+    with pytest.raises(CaseError) as e:
+        load_case(write_case(replace(CASE_2D, *edit)))
+    assert "\n" not in str(e.value) and needle in str(e.value)
+
+
+@pytest.mark.parametrize(
+    ("table", "needle"),
+    [
+        ('"bad\\u0000path.csv"', "cannot read"),
+        ('"~no_such_user_rsmps/m.csv"', "motion.table"),
+        ('"binary.csv"', "cannot read"),
+    ],
+)
+def test_unreadable_motion_tables_are_case_errors(write_case, tmp_path, table, needle):
+    """A NUL in the path (ValueError), an unknown ~user (RuntimeError) and a file that is not
+    UTF-8 (UnicodeDecodeError) escaped as tracebacks."""
+    (tmp_path / "binary.csv").write_bytes(b"t,x\n0,\xff\xfe\n")
+    text = CASE_2D + f"\n[motion]\ntable = {table}\n"
+    with pytest.raises(CaseError, match=needle):
+        load_case(write_case(text))

@@ -4,7 +4,8 @@ Random tables, keys, values and types grafted onto a valid case, truncated or co
 units written into numbers, negative and huge sizes: `load_case` either returns a `Case` or
 raises `CaseError`; `rsmps info` (in-process, `cli.main`) exits 0, or 2 with one line
 `rsmps: error: ...`, and never prints a traceback. The memory limit is lowered to a few
-thousand particles so that a case that does load builds its tank in milliseconds.
+thousand particles so that a case that does load builds its tank in milliseconds. Every bug
+it found has a regression test in tests/test_case.py.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import copy
 import io
 import json
 import math
+import os
 import warnings
 from contextlib import redirect_stderr, redirect_stdout
 from datetime import timedelta
@@ -65,6 +67,8 @@ scalars = st.one_of(
     st.sampled_from([0, -1, 1e300, -1e-300, 5e-324, 2**63 - 1, 0.02, 0.5, 3]),
     st.text(max_size=6),
     st.sampled_from(["0.5 m", "10 mm", "5 rad/s", "90 deg", "x+", "pressure", "sum", ""]),
+    # motion.table paths: the case file itself, a folder, a NUL, an unknown user, no file
+    st.sampled_from(["case.toml", ".", "a\x00b.csv", "~nobody_rsmps/t.csv", "${RSMPS_DATA}/x"]),
 )
 values = st.recursive(
     scalars,
@@ -179,6 +183,9 @@ def _pop_key(data: dict[str, Any], section: str, key: str) -> None:
 
 FUZZ = settings(
     max_examples=200,
+    # CI (CI=true) replays the same examples every run, so a landing is not blocked by a new
+    # find in unrelated work; developers' runs explore new examples each time.
+    derandomize=os.environ.get("CI") == "true",
     deadline=timedelta(seconds=5),
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
 )

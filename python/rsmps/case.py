@@ -339,7 +339,7 @@ MAX_MEMORY_BYTES = _machine_memory()
 is built: the machine's physical memory."""
 MAX_STEPS = 10**9
 """More time steps than this (time.end / time.step) is an error, not a run."""
-_NAME_RE = re.compile(r"^[A-Za-z0-9_.\-]+$")
+_NAME_RE = re.compile(r"[A-Za-z0-9_.\-]+")
 
 
 def schema_rows() -> list[tuple[str, str, str, str, str]]:
@@ -676,7 +676,7 @@ def load_case(path: str | Path, *, set: Mapping[str, Any] | None = None, **overr
     return _Validator(label, path_of_file, frozenset(overridden)).case(raw)
 
 
-_INDEXED = re.compile(r"^([a-z_]+)\[(\d+)\]$")
+_INDEXED = re.compile(r"([a-z_]+)\[(\d+)\]")
 """`probes[0]`: one table of an array section."""
 
 
@@ -695,7 +695,7 @@ def _override_path(label: str, key: str, value: Any) -> list[str | int]:
         return CaseError(f"{label}: cannot override {key!r} (= {_short(value)}): {problem}")
 
     head, *rest = key.split(".")
-    m = _INDEXED.match(head)
+    m = _INDEXED.fullmatch(head)
     if m is not None and m.group(1) in ARRAY_SECTIONS:
         section, path = m.group(1), [m.group(1), int(m.group(2))]
     elif head in SCHEMA and head not in ARRAY_SECTIONS:
@@ -768,8 +768,8 @@ class _Validator:
         for name, value in table.items():
             if name not in allowed:
                 raise CaseError(
-                    f"{self.label}: unknown key {where}.{name} = {_short(value)}; allowed keys "
-                    f"in {where}: " + ", ".join(allowed)
+                    f"{self.label}: unknown key {where}.{_key(name)} = {_short(value)}; "
+                    f"allowed keys in {where}: " + ", ".join(allowed)
                 )
 
     # -- typed values --------------------------------------------------------------------------
@@ -847,7 +847,7 @@ class _Validator:
         if not isinstance(table, dict):
             raise self.fail(name, table, f"expected a table [{name}]")
         self.check_keys(name, table, SCHEMA[name])
-        return {k: self.value(f"{name}.{k}", SCHEMA[name][k], v) for k, v in table.items()}
+        return {k: self.value(f"{name}.{_key(k)}", SCHEMA[name][k], v) for k, v in table.items()}
 
     def filled(self, where: str, section: str, values: dict[str, Any]) -> dict[str, Any]:
         """`values` with the plain defaults added; REQUIRED keys must be present."""
@@ -868,8 +868,8 @@ class _Validator:
         for name, value in raw.items():
             if name not in SCHEMA:
                 raise CaseError(
-                    f"{self.label}: unknown section [{name}] = {_short(value)}; allowed sections: "
-                    + ", ".join(SCHEMA)
+                    f"{self.label}: unknown section [{_key(name)}] = {_short(value)}; "
+                    "allowed sections: " + ", ".join(SCHEMA)
                 )
         head_raw = raw.get("case", {})
         if isinstance(head_raw, dict) and "dimension" in head_raw:
@@ -976,7 +976,8 @@ class _Validator:
                 raise self.fail(where, table, "expected a table [[obstacles]]")
             self.check_keys(where, table, SCHEMA["obstacles"])
             values = {
-                k: self.value(f"{where}.{k}", SCHEMA["obstacles"][k], v) for k, v in table.items()
+                k: self.value(f"{where}.{_key(k)}", SCHEMA["obstacles"][k], v)
+                for k, v in table.items()
             }
             values = self.filled(where, "obstacles", values)
             box = {"min": list(values["min"]), "max": list(values["max"])}
@@ -1036,7 +1037,7 @@ class _Validator:
                 where, value, f"expected an inline table {{ amplitude ({unit}), omega | period }}"
             )
         self.check_keys(where, value, HARMONIC)
-        v = {k: self.number(f"{where}.{k}", x, HARMONIC[k].range) for k, x in value.items()}
+        v = {k: self.number(f"{where}.{_key(k)}", x, HARMONIC[k].range) for k, x in value.items()}
         if "amplitude" not in v:
             raise CaseError(f"{self.label}: {where}.amplitude is required ({unit})")
         if ("omega" in v) == ("period" in v):
@@ -1053,7 +1054,10 @@ class _Validator:
             raise self.fail(
                 "motion.table", value, f"only a leading {prefix} is expanded in the path"
             )
-        path = Path(value).expanduser()
+        try:
+            path = Path(value).expanduser()
+        except RuntimeError as e:  # ~user with no such user
+            raise self.fail("motion.table", value, str(e)) from None
         return path if path.is_absolute() else self.path.parent / path
 
     def motion_table(self, table: dict[str, Any], time: Time) -> MotionTable:
@@ -1070,7 +1074,7 @@ class _Validator:
             for name in given:
                 if name not in names:
                     raise CaseError(
-                        f"{self.label}: unknown column motion.{key}.{name}; "
+                        f"{self.label}: unknown column motion.{key}.{_key(name)}; "
                         f"allowed in {self.dim}D: " + ", ".join(names)
                     )
         for name, column in table.get("table_columns", {}).items():
@@ -1090,6 +1094,8 @@ class _Validator:
                 ]
         except OSError as e:
             raise self.fail("motion.table", file, f"cannot read {path}: {e.strerror}") from None
+        except (ValueError, csv.Error) as e:  # not UTF-8, a NUL byte, an oversized field
+            raise self.fail("motion.table", file, f"cannot read {path} as CSV: {e}") from None
         where = f"motion.table {path}"
         if not rows:
             raise CaseError(f"{self.label}: {where}: empty file (expected a header row)")
@@ -1103,17 +1109,18 @@ class _Validator:
                 raise self.fail(
                     f"motion.table_columns.{name}",
                     column,
-                    f"no such column in {path}; its columns: " + ", ".join(header),
+                    f"no such column in {path}; its columns: " + ", ".join(map(_key, header)),
                 )
         if "t" not in mapping:
             raise CaseError(
                 f"{self.label}: {where}: no time column: name one t or map it with "
-                f'motion.table_columns = {{ t = "..." }}; its columns: ' + ", ".join(header)
+                f'motion.table_columns = {{ t = "..." }}; its columns: '
+                + ", ".join(map(_key, header))
             )
         if len(mapping) < 2:
             raise CaseError(
                 f"{self.label}: {where}: no motion column ({', '.join(names[1:])}) besides t; "
-                "its columns: " + ", ".join(header)
+                "its columns: " + ", ".join(map(_key, header))
             )
         for name in scale:
             if name not in mapping:
@@ -1177,7 +1184,9 @@ class _Validator:
             if not isinstance(table, dict):
                 raise self.fail(where, table, "expected a table [[probes]]")
             kinds = PROBE_KEYS
-            if "kind" in table and table["kind"] not in kinds:
+            if "kind" in table and (
+                not isinstance(table["kind"], str) or table["kind"] not in kinds
+            ):
                 raise self.fail(
                     f"{where}.kind", table["kind"], "unknown probe kind; one of " + ", ".join(kinds)
                 )
@@ -1191,15 +1200,15 @@ class _Validator:
             for k in table:
                 if k not in allowed:
                     raise CaseError(
-                        f"{self.label}: {where}.{k} is not a key of a {kind} probe; its keys: "
-                        + ", ".join(allowed)
+                        f"{self.label}: {where}.{_key(k)} is not a key of a {kind} probe; "
+                        "its keys: " + ", ".join(allowed)
                     )
             spec = SCHEMA["probes"]
             for k in allowed:
                 if k not in table and spec[k].default is REQUIRED:
                     raise CaseError(f"{self.label}: {where}.{k} is required: {spec[k].doc}")
             name = self.value(f"{where}.name", spec["name"], table["name"])
-            if not _NAME_RE.match(name):
+            if not _NAME_RE.fullmatch(name):
                 raise self.fail(f"{where}.name", name, "use letters, digits, '_', '-' and '.' only")
             if any(p.name == name for p in out):
                 raise self.fail(f"{where}.name", name, "duplicate probe name")
@@ -1373,10 +1382,18 @@ def _fmt(value: Any) -> str:
     if isinstance(value, list | tuple):
         return "[" + ", ".join(_fmt(v) for v in value) + "]"
     if isinstance(value, dict):
-        return "{ " + ", ".join(f"{k} = {_fmt(v)}" for k, v in value.items()) + " }"
+        return "{ " + ", ".join(f"{_key(str(k))} = {_fmt(v)}" for k, v in value.items()) + " }"
     if isinstance(value, float):
         return repr(value)
     return str(value)
+
+
+def _key(name: str) -> str:
+    """A key as it can be written in TOML: bare when it can be, else quoted (one line)."""
+    return name if _BARE_KEY.fullmatch(name) else json.dumps(name)
+
+
+_BARE_KEY = re.compile(r"[A-Za-z0-9_\-]+")
 
 
 def _short(value: Any, limit: int = 60) -> str:
