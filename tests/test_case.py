@@ -456,7 +456,7 @@ def test_a_huge_tank_is_rejected_before_any_array_is_built(write_case, monkeypat
     with pytest.raises(CaseError, match=r"particles\.spacing = 0\.001: gives the walls at least"):
         load_case(write_case(huge))
     obstacle = CASE_3D + "\n[[obstacles]]\nmin = [-0.05, -0.05, 0.0]\nmax = [0.05, 0.05, 0.1]\n"
-    monkeypatch.setattr("rsmps.case.MAX_MEMORY_BYTES", 1200 * 1024)  # walls 1,008 fit
+    monkeypatch.setattr("rsmps.case_schema.MAX_MEMORY_BYTES", 1200 * 1024)  # walls 1,008 fit
     with pytest.raises(
         CaseError, match=r"obstacles\[0\] = \[-0\.05, -0\.05, 0\.0\]: holds 1,331 particles"
     ):

@@ -6,7 +6,7 @@ import re
 
 from conftest import ROOT
 from rsmps import casedoc
-from rsmps.case import ABSENT, ARRAY_SECTIONS, DERIVED, HARMONIC, REQUIRED, SCHEMA, _fmt
+from rsmps.case_schema import ABSENT, ARRAY_SECTIONS, DERIVED, HARMONIC, REQUIRED, SCHEMA, _fmt
 
 DOC = ROOT / "docs" / "case-file.md"
 ROW = re.compile(

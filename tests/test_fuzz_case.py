@@ -204,7 +204,7 @@ def _info(path: str, *extra: str) -> tuple[int, str, str]:
 
 @pytest.fixture
 def small_memory(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr("rsmps.case.MAX_MEMORY_BYTES", MAX_PARTICLES * 1024)
+    monkeypatch.setattr("rsmps.case_schema.MAX_MEMORY_BYTES", MAX_PARTICLES * 1024)
 
 
 @FUZZ
