@@ -19,7 +19,7 @@ import pytest
 import rsmps
 from conftest import CASE_2D, CASE_3D, ROOT
 from rsmps.checkpoint import read_checkpoint
-from rsmps.snapshots import read_snapshot, snapshot_times
+from rsmps.snapshots import FILE_NAME, read_snapshot, snapshot_times
 
 pytest.importorskip("rsmps._rsmps")
 
@@ -69,11 +69,11 @@ def assert_same_run(a: Path, b: Path) -> None:
             assert len(x) == fa["run"].attrs["steps"] and np.array_equal(x, y), k
         assert fa["run"].attrs["steps"] == fb["run"].attrs["steps"]
     assert (a / "probes.csv").read_bytes() == (b / "probes.csv").read_bytes()
-    if (a / "particles.h5").exists():
-        ta, tb = snapshot_times(a / "particles.h5"), snapshot_times(b / "particles.h5")
+    if (a / FILE_NAME).exists():
+        ta, tb = snapshot_times(a / FILE_NAME), snapshot_times(b / FILE_NAME)
         assert len(ta) >= 2 and np.array_equal(ta, tb)
         for k in range(len(ta)):
-            sa, sb = read_snapshot(a / "particles.h5", k), read_snapshot(b / "particles.h5", k)
+            sa, sb = read_snapshot(a / FILE_NAME, k), read_snapshot(b / FILE_NAME, k)
             assert np.array_equal(sa.positions, sb.positions)
             assert np.array_equal(sa.pressure, sb.pressure)
     ca, cb = read_checkpoint(a), read_checkpoint(b)

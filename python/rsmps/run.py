@@ -20,7 +20,7 @@ import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any
 
 import h5py
 import numpy as np
@@ -31,6 +31,7 @@ from rsmps.checkpoint import Checkpoint, check_case, read_checkpoint, write_chec
 from rsmps.errors import CaseError, RsmpsError, RunInterrupted, SolverError
 from rsmps.geometry import Particles, build_tank
 from rsmps.output import ResultsWriter
+from rsmps.progress import Progress
 from rsmps.snapshots import SnapshotWriter
 
 if TYPE_CHECKING:
@@ -38,8 +39,6 @@ if TYPE_CHECKING:
 
 CHUNK_TIME = 0.01
 """s of simulated time between two drains of the probe buffer (and progress updates)."""
-_PROGRESS_INTERVAL_NO_TTY = 10.0
-"""s of wall time between progress lines when stderr is not a terminal."""
 
 _threads_fixed: str | None = None
 """RAYON_NUM_THREADS when the first Simulation of this process was created."""
@@ -184,45 +183,6 @@ class Result:
             return probes[name]["time"][()], probes[name]["value"][()]
 
 
-class _Progress:
-    """One status line on stderr: simulated time, steps/s, PCG iterations, ETA."""
-
-    def __init__(self, end: float, stream: IO[str], enabled: bool) -> None:
-        self.end = end
-        self.stream = stream
-        self.enabled = enabled
-        self.tty = enabled and stream.isatty()
-        self.last_print = -math.inf
-
-    def update(
-        self, t: float, steps: int, pcg: int, wall: float, final: bool = False, t0: float = 0.0
-    ) -> None:
-        """`steps` done in `wall` s since this process started the run at simulated time `t0`."""
-        if not self.enabled:
-            return
-        if not self.tty and not final and wall - self.last_print < _PROGRESS_INTERVAL_NO_TTY:
-            return
-        self.last_print = wall
-        rate = steps / wall if wall > 0 else 0.0
-        eta = (self.end - t) * wall / (t - t0) if t > t0 else math.inf
-        eta_text = _clock(eta) if math.isfinite(eta) else "?"
-        width = len(f"{self.end:.3f}")
-        line = (
-            f"t = {t:{width}.3f}/{self.end:.3f} s  {rate:7.1f} steps/s  PCG {pcg:4d} it  "
-            f"ETA {eta_text}"
-        )
-        if self.tty:
-            self.stream.write("\r" + line + ("\n" if final else ""))
-        else:
-            self.stream.write(line + "\n")
-        self.stream.flush()
-
-
-def _clock(seconds: float) -> str:
-    s = int(round(seconds))
-    return f"{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}"
-
-
 def run(
     case: Case | str | Path,
     out_dir: str | Path,
@@ -231,12 +191,14 @@ def run(
     progress: bool = True,
     snapshot_after: float = 0.0,
     restart: bool = False,
+    verbose: bool = False,
 ) -> Result:
     """Run `case` to its end time, writing results.h5 and probes.csv into `out_dir`, and
-    particles.h5 when `output.snapshot_interval` > 0 (rsmps.snapshots), and a checkpoint.h5
+    particles.vtkhdf when `output.snapshot_interval` > 0 (rsmps.snapshots), and a checkpoint.h5
     every `output.checkpoint_interval` s of simulated time and at the end (rsmps.checkpoint).
 
-    `threads`: rayon threads (see the module docstring). `progress`: a status line on stderr.
+    `threads`: rayon threads (see the module docstring). `progress`: a status line on stderr
+    (rsmps.progress); `verbose`: a line per chunk and one per snapshot instead.
     `snapshot_after`: s, no particle snapshot before this time (the study keeps only the last
     period). `restart`: continue the run in `out_dir` from its checkpoint.h5; `case` must be the
     case it was written for (only `time.end` and `output.checkpoint_interval` may differ). The
@@ -261,7 +223,7 @@ def run(
             sim.restore(ckpt.core)
         except ValueError as e:
             raise CaseError(f"{ckpt.path} does not fit {case.path}: {e}") from e
-    return _Loop(case, out_dir, sim, ckpt, progress, snapshot_after, threads).run()
+    return _Loop(case, out_dir, sim, ckpt, progress, verbose, snapshot_after, threads).run()
 
 
 class _Loop:
@@ -275,13 +237,16 @@ class _Loop:
         sim: Simulation,
         ckpt: Checkpoint | None,
         progress: bool,
+        verbose: bool,
         snapshot_after: float,
         threads: int | None,
     ) -> None:
         self.case, self.out_dir, self.sim, self.ckpt = case, out_dir, sim, ckpt
         self.end = case.time.end
         self.n_chunks = max(1, math.ceil(self.end / CHUNK_TIME - 1e-9))
-        self.bar = _Progress(self.end, sys.stderr, progress)
+        self.bar = Progress(
+            self.end, sys.stderr, enabled=progress, verbose=verbose, t0=float(sim.time)
+        )
         self.writer = ResultsWriter(
             out_dir,
             case,
@@ -333,8 +298,9 @@ class _Loop:
     def finish_chunk(self, i: int) -> int:
         """The work at the end of chunk i (safe to repeat): drain, snapshot, checkpoint."""
         last = self.record()
-        self.snapshots.maybe_write(self.sim)
         t = float(self.sim.time)
+        if self.snapshots.maybe_write(self.sim):
+            self.bar.note(f"snapshot {self.snapshots.count} at t = {t:.4g} s")
         if i < self.n_chunks and t >= self.next_checkpoint - 1e-9:
             self.checkpoint()
             self.next_checkpoint = self._checkpoint_due_after(t)
@@ -366,14 +332,12 @@ class _Loop:
                     with _solver_errors():
                         sim.advance_to(self.target(i))
                     with _sigint_deferred():
-                        last = self.finish_chunk(i)
+                        self.finish_chunk(i)
                     self.bar.update(
-                        float(sim.time),
+                        sim,
                         int(sim.step_count) - self.step0,
-                        last,
                         _time.perf_counter() - self.start,
                         final=i == self.n_chunks,
-                        t0=self.t0,
                     )
                 with _sigint_deferred():
                     self.record()
