@@ -14,19 +14,25 @@ difference started at the PCG tolerance and the histories parted after half a pe
 compares the histories over 1.5 periods, which include the first surge-wall peaks, and prints
 the peaks of the first period.
 
-Slow: four 3D runs of 1.5 periods at l0 = 0.02 m (a few minutes on two cores).
+The seed's findings (rsmps.findings): cases 1-5 over 6 periods at l0 = 10 mm.
+
+Slow: the mirror test is four 3D runs of 1.5 periods at l0 = 0.02 m (about 8 minutes on two
+cores); the findings five runs of 6 periods (hours at 10 mm).
 """
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
 import pytest
 import rsmps
 from conftest import ROOT, save_plot
+from rsmps.findings import HEIGHTS, PHASE_CASES, SWAY_CASE, count_peaks, seed_findings, smooth
 from rsmps.geometry import build_tank
 from rsmps.run import create_simulation
+from rsmps.study import study
 
 pytest.importorskip("rsmps._rsmps")
 
@@ -86,3 +92,40 @@ def test_opposite_surge_phases_are_mirror_images(tmp_path: Path, plus: str, minu
     save_plot(tmp_path / "mirror.png", draw)
     assert np.all(peak > 100.0), "the surge wall must be loaded"
     assert np.all(diff <= 0.05 * peak), f"mirror differences {diff} against peaks {peak}"
+
+
+def test_peak_counting_on_synthetic_histories() -> None:
+    """The two-peak criterion of rsmps.findings on histories whose answer is known."""
+    t = np.arange(0.0, PERIOD, 5e-4)
+    bump = lambda c, w, h: h * np.exp(-(((t - c) / w) ** 2))  # noqa: E731
+    one = bump(0.3, 0.05, 2000.0)
+    two = one + bump(0.7, 0.04, 900.0)
+    shoulder = one + bump(0.36, 0.05, 900.0)  # merged into the first: no dip between them
+    tiny = one + bump(0.7, 0.04, 300.0)  # below a quarter of the maximum
+    rng = np.random.default_rng(1)
+    spiky = two + np.where(rng.random(len(t)) < 0.01, 800.0, 0.0)  # one-sample spikes
+    assert count_peaks(smooth(t, one)) == 1
+    assert count_peaks(smooth(t, two)) == 2
+    assert count_peaks(smooth(t, shoulder)) == 1
+    assert count_peaks(smooth(t, tiny)) == 1
+    assert count_peaks(smooth(t, spiky)) == 2
+
+
+@pytest.mark.slow
+def test_seed_findings(tmp_path: Path) -> None:
+    """SPEC §4: the seed's three findings on cases 1-5 over 6 periods (rsmps.findings says how
+    each is measured). The issue asks for l0 = 10 mm (about 45 min per case on two cores);
+    RSMPS_SEED_SPACING sets another spacing, RSMPS_SEED_STUDY an output folder to keep."""
+    spacing = float(os.environ.get("RSMPS_SEED_SPACING", "0.01"))
+    out = Path(os.environ.get("RSMPS_SEED_STUDY", tmp_path / "study"))
+    stems = [SWAY_CASE, *PHASE_CASES]
+    study(SEED, out, spacing=spacing, end=6 * PERIOD + 1e-3, only=stems, snapshot_interval=0.0)
+    found = seed_findings(out)
+    print("\n" + found.table())
+    k, n = found.two_peaks()
+    assert n == 5 and k >= 3, f"two peaks per period at A3 in {k} of {n} periods"
+    for h in HEIGHTS:
+        for s in PHASE_CASES:
+            a, b = found.runs[s][f"A{h}"].mean_peak, found.runs[s][f"B{h}"].mean_peak
+            assert a > b, f"{s}: A{h} {a:.0f} Pa not above B{h} {b:.0f} Pa"
+        assert found.spread(f"B{h}") > found.spread(f"A{h}"), f"spread across phases at height {h}"

@@ -15,6 +15,8 @@
   StudyError naming the failed cases (after drawing the figures of the completed ones).
 - Figures (rsmps.plots): per case `<stem>_pressure.png`, `<stem>_elevation.png`,
   `<stem>_snapshots.png`; for the sway + surge cases `phase_<probe>.png`.
+- Findings: when the study holds the seed's cases 1-5, the seed's three findings measured on
+  them (rsmps.findings) are printed and written to `OUT/findings.txt`.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ import h5py
 
 from rsmps.case import Case, load_case
 from rsmps.errors import CaseError, RsmpsError, SolverError
+from rsmps.findings import PHASE_CASES, SWAY_CASE, seed_findings
 from rsmps.snapshots import FILE_NAME as PARTICLES_FILE
 
 DEFAULT_SNAPSHOT_INTERVAL = 0.02
@@ -171,6 +174,11 @@ def study(
     if plots:
         result.plots = draw(out, [s for s in cases if s not in result.failed])
         _say(f"{len(result.plots)} figures in {out / 'plots'}", progress)
+    done = [s for s in cases if s not in result.failed]
+    if any(s in done for s in (SWAY_CASE, *PHASE_CASES)):
+        text = seed_findings(out).table()
+        (out / "findings.txt").write_text(text + "\n", encoding="utf-8")
+        _say(f"findings in {out / 'findings.txt'}:\n{text}", progress)
     if result.failed:
         names = ", ".join(f"{s} ({m})" for s, m in result.failed.items())
         raise StudyError(f"{len(result.failed)} of {len(cases)} cases failed: {names}")
