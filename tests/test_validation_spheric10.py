@@ -25,8 +25,9 @@ FIRST_PEAK_PA, SPREAD_PA = 3710.0, 732.0
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
-    reason="measured first peak 2.25 kPa at 2.380 s, below the 2.98-4.44 kPa spread; later "
-    "peaks 3-4x too high (see the issue note): the impact pressure is not validated yet",
+    reason="measured first peak 2.25 kPa at 2.380 s, then 1.95 kPa at 2.370 s after the wall "
+    "guard and the mirror-symmetric multigrid (experiment 3.68 kPa at 2.375 s; spread 2.98-4.44 "
+    "kPa); later peaks 3-4x too high (see the issue note): impact pressure not validated yet",
 )
 def test_spheric10_sensor1_impact_peaks(tmp_path: Path) -> None:
     data = data_dir("spheric_test10_sloshing")
