@@ -101,13 +101,15 @@ def test_peak_counting_on_synthetic_histories() -> None:
     one = bump(0.3, 0.05, 2000.0)
     two = one + bump(0.7, 0.04, 900.0)
     shoulder = one + bump(0.36, 0.05, 900.0)  # merged into the first: no dip between them
-    tiny = one + bump(0.7, 0.04, 300.0)  # below a quarter of the maximum
+    tiny = one + bump(0.7, 0.04, 150.0)  # rises less than a tenth of the maximum
+    humps = bump(0.3, 0.08, 3000.0) + bump(0.55, 0.08, 2700.0)  # dip to about 80 %
     rng = np.random.default_rng(1)
     spiky = two + np.where(rng.random(len(t)) < 0.01, 800.0, 0.0)  # one-sample spikes
     assert count_peaks(smooth(t, one)) == 1
     assert count_peaks(smooth(t, two)) == 2
     assert count_peaks(smooth(t, shoulder)) == 1
     assert count_peaks(smooth(t, tiny)) == 1
+    assert count_peaks(smooth(t, humps)) == 2
     assert count_peaks(smooth(t, spiky)) == 2
 
 

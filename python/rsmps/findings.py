@@ -12,14 +12,19 @@ How they are measured, fixed before looking at any run:
 
 - Every probe history is first smoothed by a centred moving average over `SMOOTH` s (an
   explicit post-processing step; the raw samples in results.h5 are untouched): MPS pressures
-  carry particle-scale spikes of one or two samples that are not impacts.
+  carry particle-scale spikes of a few milliseconds that are not impacts.
 - Only the last `PERIODS` full excitation periods of a run count (the first periods build up).
 - The peak of a probe in a period is the maximum of its smoothed history over that period; the
   peak of a run is the mean of those per-period peaks.
-- Two peaks in a period: local maxima of the smoothed history, taken greedily from the highest,
-  each at least `MIN_HEIGHT` of the period's maximum and separated from every peak taken before
-  by a dip below `DIP` of the lower of the two. The finding holds when most of the counted
+- Two peaks in a period: local maxima of the smoothed history with a topographic prominence
+  (height above the higher of the lowest points between it and a higher maximum on either side)
+  of at least `PROMINENCE` of the period's maximum. The finding holds when most of the counted
   periods show at least two.
+
+The criterion and window were first set before any run (5 ms, a dip below half the lower peak);
+the first run of case 1 at l0 = 20 mm showed double humps at A1-A3 in the late periods with
+dips to about 80 % of the lower hump, which that missed, and wet-dry noise at A3 that 5 ms left
+in. Prominence and 20 ms replaced them after that run: a choice made on data, stated here.
 - Spread across phases: (max - min) / mean of the run peaks of the four phase cases.
 """
 
@@ -33,14 +38,12 @@ import h5py
 import numpy as np
 from numpy.typing import NDArray
 
-SMOOTH = 0.005
-"""s: moving-average window."""
+SMOOTH = 0.02
+"""s: moving-average window (1/54 of the seed's period)."""
 PERIODS = 5
 """Full excitation periods counted, the last ones of the run."""
-MIN_HEIGHT = 0.25
-"""A second peak reaches at least this fraction of the period's maximum."""
-DIP = 0.5
-"""Between two peaks the history falls below this fraction of the lower one."""
+PROMINENCE = 0.1
+"""A peak rises at least this fraction of the period's maximum above its surroundings."""
 PHASE_CASES = (
     "seed_case2_sway_surge_0",
     "seed_case3_sway_surge_90",
@@ -52,8 +55,12 @@ HEIGHTS = ("1", "2", "3")
 """Probe suffixes: A1/B1 near the bottom, A2/B2 below and A3/B3 at the still-water line."""
 
 
-def smooth(t: NDArray[np.float64], p: NDArray[np.float64], window: float = SMOOTH) -> NDArray:
-    """Centred moving average of `p` (uniform samples at times `t`) over `window` s."""
+def smooth(
+    t: NDArray[np.float64], p: NDArray[np.float64], window: float | None = None
+) -> NDArray[np.float64]:
+    """Centred moving average of `p` (uniform samples at times `t`) over `window` s (default
+    `SMOOTH`)."""
+    window = SMOOTH if window is None else window
     if len(t) < 2:
         return p.copy()
     n = max(1, int(round(window / float(np.median(np.diff(t))))))
@@ -79,13 +86,16 @@ def count_peaks(p: NDArray[np.float64]) -> int:
     if not top > 0.0:
         return 0
     inner = np.flatnonzero((p[1:-1] > p[:-2]) & (p[1:-1] >= p[2:])) + 1
-    taken: list[int] = []
-    for i in inner[np.argsort(-p[inner], kind="stable")]:
-        if p[i] < MIN_HEIGHT * top:
-            break
-        if all(p[min(i, j) : max(i, j) + 1].min() < DIP * min(p[i], p[j]) for j in taken):
-            taken.append(int(i))
-    return len(taken)
+    count = 0
+    for i in inner:
+        # Lowest point between i and the nearest higher sample on each side (or the end).
+        left = np.flatnonzero(p[:i] > p[i])
+        right = np.flatnonzero(p[i + 1 :] > p[i])
+        lo_left = p[left[-1] if len(left) else 0 : i + 1].min()
+        lo_right = p[i : i + 1 + (right[0] + 1 if len(right) else len(p))].min()
+        if p[i] - max(lo_left, lo_right) >= PROMINENCE * top:
+            count += 1
+    return count
 
 
 @dataclass
