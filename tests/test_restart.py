@@ -160,10 +160,15 @@ def restart_and_compare(case: Path, out: Path, straight: Path) -> None:
     assert_same_run(straight, out)
 
 
+# The interrupted runs aim at a far end time, so that a loaded machine cannot let them finish
+# before the signal; the restart then ends at the case's own end (time.end may change).
+FAR_END = "60"
+
+
 def test_ctrl_c_checkpoints_and_restart_completes_the_run(long_straight, tmp_path):
     case, straight = long_straight
     out = tmp_path / "run"
-    proc = rsmps_cli("run", str(case), "--out", str(out))
+    proc = rsmps_cli("run", str(case), "--out", str(out), "--end", FAR_END)
     wait_for(lambda: csv_rows(out / "probes.csv") > 50, proc, "the first probe rows")
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=300)
@@ -171,14 +176,14 @@ def test_ctrl_c_checkpoints_and_restart_completes_the_run(long_straight, tmp_pat
     last = err.strip().splitlines()[-1]
     m = re.fullmatch(
         r"rsmps: interrupted at t = ([0-9.]+) s \(step (\d+)\); checkpoint written to (\S+); "
-        r"continue with: rsmps run (\S+) --restart (\S+)",
+        r"continue with: rsmps run (\S+) --end 60\.0 --restart (\S+)",
         last,
     )
     assert m, last
     assert Path(m[3]) == out / "checkpoint.h5" and Path(m[4]) == case and Path(m[5]) == out
     assert "Traceback" not in err
     ckpt = read_checkpoint(out)
-    assert ckpt.step == int(m[2]) and 0 < ckpt.step < 3000
+    assert ckpt.step == int(m[2]) and 0 < ckpt.step < 3000, "interrupted after the case's end"
     assert ckpt.time == pytest.approx(float(m[1]), rel=1e-5)
     with h5py.File(out / "results.h5", "r") as f:
         assert f["run"].attrs["status"] == "interrupted"
@@ -191,14 +196,15 @@ def test_ctrl_c_checkpoints_and_restart_completes_the_run(long_straight, tmp_pat
 def test_kill_9_leaves_readable_files_and_restart_from_the_last_checkpoint(long_straight, tmp_path):
     case, straight = long_straight
     out = tmp_path / "run"
-    proc = rsmps_cli("run", str(case), "--out", str(out))
+    proc = rsmps_cli("run", str(case), "--out", str(out), "--end", FAR_END)
     wait_for(lambda: (out / "checkpoint.h5").exists(), proc, "the first checkpoint")
     wait_for(lambda: csv_rows(out / "probes.csv") > 300, proc, "probe rows past it")
     proc.send_signal(signal.SIGKILL)
     proc.communicate(timeout=60)
     assert proc.returncode == -signal.SIGKILL
     ckpt = read_checkpoint(out)
-    assert ckpt.step > 0 and ckpt.time == pytest.approx(round(ckpt.time, 1))
+    assert 0 < ckpt.step < 3000, "killed after the case's end"
+    assert ckpt.time == pytest.approx(round(ckpt.time, 1))
     with h5py.File(out / "results.h5", "r") as f:
         assert f["run"].attrs["status"] == "running"
         n = len(f["probes/P1/time"])
