@@ -75,4 +75,16 @@ fn main() {
     for (name, s) in st.seconds.named() {
         println!("  {name:<13} {:.4} s/step", s / steps as f64);
     }
+    // Fingerprint of the final state (FNV-1a over the bits of positions and pressures): equal
+    // fingerprints mean bitwise equal results.
+    let mut h = 0xcbf29ce484222325u64;
+    let mut eat = |v: f64| {
+        h ^= v.to_bits();
+        h = h.wrapping_mul(0x100000001b3);
+    };
+    for x in sim.positions() {
+        x.iter().for_each(|v| eat(*v));
+    }
+    sim.pressure().into_iter().for_each(&mut eat);
+    println!("fingerprint {h:016x}");
 }

@@ -107,6 +107,45 @@ impl<const D: usize> CellGrid<D> {
         &self.sorted
     }
 
+    /// The linear cell index of every particle, as of the last build.
+    pub fn cell_of(&self) -> &[u32] {
+        &self.cell_of
+    }
+
+    /// Calls `f(run)` for the particles of the cells within one cell of cell `cell` (a linear
+    /// index from [`cell_of`](Self::cell_of)), each `run` a slice of [`cell_order`](Self::cell_order)
+    /// covering up to three cells adjacent along the last axis. The concatenated runs visit the
+    /// particles in exactly the order of [`for_each_near`](Self::for_each_near) with reach 1.
+    #[inline]
+    pub fn for_each_near_run(&self, cell: usize, mut f: impl FnMut(&[u32])) {
+        let mut c = [0usize; D];
+        let mut rest = cell;
+        for d in (0..D).rev() {
+            c[d] = rest % self.dims[d];
+            rest /= self.dims[d];
+        }
+        let last = D - 1;
+        let lo = c[last].saturating_sub(1);
+        let hi = (c[last] + 1).min(self.dims[last] - 1);
+        for_each_offset::<D>(1, |k| {
+            if k[last] != 0 {
+                return;
+            }
+            let mut cc = [0usize; D];
+            for d in 0..last {
+                let v = c[d] as i64 + k[d];
+                if v < 0 || v >= self.dims[d] as i64 {
+                    return;
+                }
+                cc[d] = v as usize;
+            }
+            cc[last] = lo;
+            let first = self.linear(cc);
+            let end = first + (hi - lo);
+            f(&self.sorted[self.cell_start[first]..self.cell_start[end + 1]]);
+        });
+    }
+
     /// Calls `f(j)` for every particle `j` in the cells within `reach` cells of the cell of `x`
     /// (in cell order, then particle order: deterministic). `x` must be inside the grid.
     #[inline]

@@ -2,16 +2,41 @@
 //! every operator and the pressure equation.
 
 use crate::grid::CellGrid;
-use crate::parallel::{prefix_sum, DisjointSlice};
 use crate::Vector;
 use rayon::prelude::*;
+use std::cell::RefCell;
+
+/// Particles per block of rows: each block is filled by one task, in one pass.
+const BLOCK_SHIFT: usize = 10;
+const BLOCK: usize = 1 << BLOCK_SHIFT;
+
+/// The rows of `BLOCK` consecutive particles.
+#[derive(Debug, Clone, Default)]
+struct Block {
+    /// `offsets[k]..offsets[k+1]` indexes `indices` for the block's particle `k`.
+    offsets: Vec<u32>,
+    indices: Vec<u32>,
+}
+
+/// Per-thread scratch of the search: the candidates of one cell's neighbourhood, coordinates
+/// stored axis by axis (`coords[d * m + k]`) so that the distance test vectorises.
+#[derive(Default)]
+struct Scratch {
+    cell: usize,
+    idx: Vec<u32>,
+    coords: Vec<f64>,
+    r2: Vec<f64>,
+}
+
+thread_local! {
+    static SCRATCH: RefCell<Scratch> = RefCell::new(Scratch::default());
+}
 
 /// For each particle, the indices of all other particles closer than `radius`.
 #[derive(Debug, Clone, Default)]
 pub struct NeighborList {
-    offsets: Vec<usize>,
-    indices: Vec<u32>,
-    counts: Vec<u32>,
+    blocks: Vec<Block>,
+    total: usize,
     radius: f64,
 }
 
@@ -19,7 +44,9 @@ impl NeighborList {
     /// The neighbours of particle `i`, in grid order.
     #[inline(always)]
     pub fn of(&self, i: usize) -> &[u32] {
-        &self.indices[self.offsets[i]..self.offsets[i + 1]]
+        let b = &self.blocks[i >> BLOCK_SHIFT];
+        let k = i & (BLOCK - 1);
+        &b.indices[b.offsets[k] as usize..b.offsets[k + 1] as usize]
     }
 
     pub fn radius(&self) -> f64 {
@@ -27,13 +54,17 @@ impl NeighborList {
     }
 
     pub fn total(&self) -> usize {
-        self.indices.len()
+        self.total
     }
 
     /// Rebuilds the lists for `positions` with pairs `r < radius`; `grid` must be built for the
-    /// same positions with `cell_size ≥ radius`. Two parallel passes (count, fill); each particle
-    /// writes only its own row, so the result does not depend on the thread count.
-    /// Rows where `skip[i]` is true are left empty (dummy particles need no list).
+    /// same positions with `cell_size ≥ radius`. One parallel pass over blocks of consecutive
+    /// particles: the candidates of a cell's 3^D neighbourhood are gathered once for all the
+    /// particles of that cell that follow each other in storage (particles are kept sorted by
+    /// cell), and tested with a vectorised distance loop and a branch-free compaction. Each
+    /// block writes only its own rows, in the order of [`CellGrid::for_each_near`], so the result
+    /// does not depend on the thread count. Rows where `skip[i]` is true are left empty (dummy
+    /// particles need no list). No allocation once the buffers have grown to their size.
     pub fn build<const D: usize>(
         &mut self,
         grid: &CellGrid<D>,
@@ -46,46 +77,80 @@ impl NeighborList {
             "cell size below the neighbour radius"
         );
         let n = positions.len();
-        let r2 = radius * radius;
+        assert_eq!(grid.cell_of().len(), n, "grid built for other particles");
+        let r2max = radius * radius;
         self.radius = radius;
-        self.counts.resize(n, 0);
-        self.counts
-            .par_iter_mut()
-            .enumerate()
-            .for_each(|(i, count)| {
-                if skip(i) {
-                    *count = 0;
-                    return;
-                }
-                let xi = positions[i];
-                let mut c = 0u32;
-                grid.for_each_near(&xi, 1, |j| {
-                    if j != i && (positions[j] - xi).norm_squared() < r2 {
-                        c += 1;
+        let nb = n.div_ceil(BLOCK);
+        if self.blocks.len() != nb {
+            self.blocks.resize_with(nb, Block::default);
+        }
+        let cell_of = grid.cell_of();
+        self.blocks.par_iter_mut().enumerate().for_each(|(b, blk)| {
+            SCRATCH.with(|s| {
+                let s = &mut *s.borrow_mut();
+                s.cell = usize::MAX;
+                blk.offsets.clear();
+                blk.indices.clear();
+                blk.offsets.push(0);
+                for i in b * BLOCK..((b + 1) * BLOCK).min(n) {
+                    if !skip(i) {
+                        let c = cell_of[i] as usize;
+                        if c != s.cell {
+                            gather(grid, positions, c, s);
+                        }
+                        select(s, &positions[i], i as u32, r2max, &mut blk.indices);
                     }
-                });
-                *count = c;
-            });
-        prefix_sum(&self.counts, &mut self.offsets);
-        self.indices.resize(self.offsets[n], 0);
-        let out = DisjointSlice::new(&mut self.indices);
-        let offsets = &self.offsets;
-        (0..n).into_par_iter().for_each(|i| {
-            // SAFETY: rows i are disjoint ranges of the prefix sum.
-            let row = unsafe { out.range(offsets[i]..offsets[i + 1]) };
-            if row.is_empty() {
-                return;
-            }
-            let xi = positions[i];
-            let mut k = 0;
-            grid.for_each_near(&xi, 1, |j| {
-                if j != i && (positions[j] - xi).norm_squared() < r2 {
-                    row[k] = j as u32;
-                    k += 1;
+                    blk.offsets.push(blk.indices.len() as u32);
                 }
             });
         });
+        self.total = self.blocks.iter().map(|b| b.indices.len()).sum();
     }
+}
+
+/// Candidates of cell `c`'s neighbourhood into the scratch.
+fn gather<const D: usize>(grid: &CellGrid<D>, positions: &[Vector<D>], c: usize, s: &mut Scratch) {
+    s.cell = c;
+    s.idx.clear();
+    grid.for_each_near_run(c, |run| s.idx.extend_from_slice(run));
+    let m = s.idx.len();
+    s.coords.resize(D * m, 0.0);
+    for (k, &j) in s.idx.iter().enumerate() {
+        let x = &positions[j as usize];
+        for d in 0..D {
+            s.coords[d * m + k] = x[d];
+        }
+    }
+    s.r2.resize(m, 0.0);
+}
+
+/// Appends to `out` the candidates `j ≠ i` with `|x_j − x_i|² < r2max` (the squared distance
+/// summed axis by axis in order, exactly as `norm_squared`), in candidate order.
+#[inline]
+fn select<const D: usize>(s: &mut Scratch, xi: &Vector<D>, i: u32, r2max: f64, out: &mut Vec<u32>) {
+    let m = s.idx.len();
+    let r2 = &mut s.r2[..m];
+    let x0 = &s.coords[..m];
+    for (r, &x) in r2.iter_mut().zip(x0) {
+        let t = x - xi[0];
+        *r = t * t;
+    }
+    for d in 1..D {
+        let xd = &s.coords[d * m..(d + 1) * m];
+        for (r, &x) in r2.iter_mut().zip(xd) {
+            let t = x - xi[d];
+            *r += t * t;
+        }
+    }
+    let base = out.len();
+    out.resize(base + m, 0);
+    let dst = &mut out[base..];
+    let mut k = 0;
+    for (&j, &r) in s.idx.iter().zip(r2.iter()) {
+        dst[k] = j;
+        k += (r < r2max && j != i) as usize;
+    }
+    out.truncate(base + k);
 }
 
 #[cfg(test)]
