@@ -75,6 +75,17 @@ fn main() {
     for (name, s) in st.seconds.named() {
         println!("  {name:<13} {:.4} s/step", s / steps as f64);
     }
+    let mv = sim.matvec_rate(20);
+    let tr = rsmps::bandwidth::triad((mv.bytes / 24.0) as usize, 20);
+    let big = rsmps::bandwidth::triad(1 << 25, 5);
+    println!(
+        "matvec {:.1} GB/s ({:.1} MB, {:.3} ms); triad {:.1} GB/s at the same size, {:.1} GB/s at 768 MiB",
+        mv.gigabytes_per_second(),
+        mv.bytes / 1e6,
+        mv.seconds * 1e3,
+        tr.gigabytes_per_second(),
+        big.gigabytes_per_second()
+    );
     // Fingerprint of the final state (FNV-1a over the bits of positions and pressures): equal
     // fingerprints mean bitwise equal results.
     let mut h = 0xcbf29ce484222325u64;

@@ -11,6 +11,7 @@
 // Loops over the `D` axes index several arrays at once; indices read clearer than zips.
 #![allow(clippy::needless_range_loop)]
 
+pub mod bandwidth;
 pub mod checkpoint;
 pub mod collision;
 pub mod config;

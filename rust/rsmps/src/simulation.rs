@@ -496,6 +496,12 @@ impl<const D: usize> Simulation<D> {
         })
     }
 
+    /// Rate of the product `y = A x` with the pressure matrix of the last step (best of
+    /// `repeats`; an empty rate before the first step), for the benchmark's roofline.
+    pub fn matvec_rate(&self, repeats: usize) -> crate::bandwidth::Rate {
+        crate::bandwidth::matvec(&self.system.matrix, repeats)
+    }
+
     pub(crate) fn setup_preconditioner(&mut self) {
         let sys = &self.system;
         match self.params.preconditioner {

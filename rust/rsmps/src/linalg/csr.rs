@@ -20,6 +20,11 @@ impl CsrMatrix {
         self.col.len()
     }
 
+    /// Bytes of one stored value.
+    pub fn value_bytes(&self) -> usize {
+        std::mem::size_of_val(&self.val.first().copied().unwrap_or_default())
+    }
+
     /// The entries of row `i`.
     #[inline(always)]
     pub fn row(&self, i: usize) -> (&[u32], &[f64]) {

@@ -1,0 +1,80 @@
+//! Memory-bandwidth figures for the benchmark (SPEC §7): the STREAM triad `a = b + s c` and the
+//! pressure matrix's product, measured in the same process so that the product's rate can be
+//! read as a fraction of what the machine's memory delivers.
+//!
+//! Bytes are counted as STREAM counts them: the triad moves `3 × 8` bytes per element (two
+//! reads, one write; the write-allocate read is not counted). The CSR product `y = A x` moves
+//! `nnz × (4 + 8)` bytes of column indices and values, `(n + 1) × 8` of row pointers and
+//! `2 × n × 8` of `x` and `y` (each `x` counted once: the gathers hit the cache).
+
+use crate::linalg::CsrMatrix;
+use rayon::prelude::*;
+use std::time::Instant;
+
+/// One rate: bytes moved per repetition, and the best seconds over the repetitions.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Rate {
+    pub bytes: f64,
+    pub seconds: f64,
+}
+
+impl Rate {
+    /// Bytes per second, 1e9 B/s units.
+    pub fn gigabytes_per_second(&self) -> f64 {
+        self.bytes / self.seconds / 1e9
+    }
+}
+
+/// Best of `repeats` timings of `f`.
+fn best(repeats: usize, mut f: impl FnMut()) -> f64 {
+    (0..repeats.max(1))
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed().as_secs_f64()
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// STREAM triad over three arrays of `len` f64, parallel over the current rayon pool.
+pub fn triad(len: usize, repeats: usize) -> Rate {
+    let len = len.max(1);
+    let mut a = vec![0.0f64; len];
+    let b: Vec<f64> = (0..len).into_par_iter().map(|i| i as f64).collect();
+    let c: Vec<f64> = (0..len).into_par_iter().map(|i| 0.5 * i as f64).collect();
+    let s = 3.0;
+    let seconds = best(repeats, || {
+        a.par_chunks_mut(1 << 14)
+            .zip(b.par_chunks(1 << 14))
+            .zip(c.par_chunks(1 << 14))
+            .for_each(|((a, b), c)| {
+                for ((a, b), c) in a.iter_mut().zip(b).zip(c) {
+                    *a = b + s * c;
+                }
+            });
+    });
+    std::hint::black_box(&a);
+    Rate {
+        bytes: 24.0 * len as f64,
+        seconds,
+    }
+}
+
+/// Bytes one product `y = A x` moves (see the module docs).
+pub fn matvec_bytes(a: &CsrMatrix) -> f64 {
+    let (n, nnz) = (a.n() as f64, a.nnz() as f64);
+    nnz * (4 + a.value_bytes()) as f64 + (n + 1.0) * 8.0 + 2.0 * n * 8.0
+}
+
+/// The product `y = A x` of the solver, best of `repeats`.
+pub fn matvec(a: &CsrMatrix, repeats: usize) -> Rate {
+    let n = a.n();
+    let x: Vec<f64> = (0..n).map(|i| 1.0 + (i % 7) as f64).collect();
+    let mut y = vec![0.0; n];
+    let seconds = best(repeats, || a.mul(&x, &mut y));
+    std::hint::black_box(&y);
+    Rate {
+        bytes: matvec_bytes(a),
+        seconds,
+    }
+}
