@@ -6,7 +6,7 @@ from typing import Any, Self, final
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["Simulation", "SolverError", "__version__"]
+__all__ = ["Simulation", "SolverError", "__version__", "stream_triad"]
 __version__: str
 
 class SolverError(RuntimeError):
@@ -74,4 +74,9 @@ class Simulation:
     @property
     def number_density(self) -> NDArray[np.float64]: ...
     def last_step_stats(self) -> dict[str, Any]: ...
+    def matvec_rate(self, repeats: int = 20) -> tuple[float, float]: ...
     def stats(self) -> dict[str, Any]: ...
+
+def stream_triad(
+    elements: int, repeats: int = 10, threads: int | None = None
+) -> tuple[float, float]: ...

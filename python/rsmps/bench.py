@@ -193,6 +193,34 @@ def _peak_rss_bytes() -> int:
     return int(peak) if sys.platform == "darwin" else int(peak) * 1024  # Linux: KiB
 
 
+LARGE_TRIAD_ELEMENTS = 1 << 25
+"""Elements per array of the large triad: 3 x 256 MiB, well beyond the caches."""
+
+
+def measure_bandwidth(sim: Any, threads: int | None) -> dict[str, Any]:
+    """The pressure matrix product's rate against the STREAM triad, measured now in this process.
+
+    Two triads: one over the same bytes as one product (the same level of the memory hierarchy)
+    and one over 3 x 256 MiB (main memory). Bytes counted as STREAM does (module docs of
+    `rust/rsmps/src/bandwidth.rs`).
+    """
+    from rsmps._rsmps import stream_triad
+
+    mv_bytes, mv_s = sim.matvec_rate(20)
+    same_bytes, same_s = stream_triad(max(1, int(mv_bytes / 24)), 20, threads)
+    big_bytes, big_s = stream_triad(LARGE_TRIAD_ELEMENTS, 5, threads)
+    mv, same, big = mv_bytes / mv_s / 1e9, same_bytes / same_s / 1e9, big_bytes / big_s / 1e9
+    return {
+        "matvec_bytes": mv_bytes,
+        "matvec_seconds": mv_s,
+        "matvec_gb_per_s": mv,
+        "triad_same_size_gb_per_s": same,
+        "triad_large_gb_per_s": big,
+        "matvec_fraction_of_triad_same_size": mv / same,
+        "matvec_fraction_of_triad_large": mv / big,
+    }
+
+
 def measure(
     bench: Benchmark,
     *,
@@ -252,7 +280,8 @@ def measure(
         for k, s in phase_seconds.items()
     }
     pcg = int(after["pcg_iterations"]) - int(before["pcg_iterations"])
-    peak = _peak_rss_bytes()
+    peak = _peak_rss_bytes()  # before the bandwidth arrays below are allocated
+    bandwidth = measure_bandwidth(sim, threads)
     return {
         "benchmark": bench.name,
         "description": bench.description,
@@ -292,6 +321,7 @@ def measure(
             "note": "process peak resident set (getrusage ru_maxrss) of a process running only "
             "this benchmark; it includes the interpreter and numpy",
         },
+        "bandwidth": bandwidth,
         "setup_seconds": {
             "load_case": t1 - t0,
             "build_particles": t2 - t1,
@@ -368,6 +398,16 @@ def format_block(r: dict[str, Any], machine: dict[str, Any]) -> str:
         if above is not None
         else ""
     )
+    bw = r.get("bandwidth")
+    if bw:
+        lines.append(
+            f"  bandwidth    PCG matrix product {bw['matvec_gb_per_s']:.1f} GB/s "
+            f"({bw['matvec_bytes'] / 1e6:.1f} MB in {_seconds(bw['matvec_seconds'])}); "
+            f"STREAM triad {bw['triad_same_size_gb_per_s']:.1f} GB/s over the same bytes "
+            f"({100 * bw['matvec_fraction_of_triad_same_size']:.0f} %), "
+            f"{bw['triad_large_gb_per_s']:.1f} GB/s over 768 MiB "
+            f"({100 * bw['matvec_fraction_of_triad_large']:.0f} %)"
+        )
     lines += [
         f"  peak memory  {_bytes(m['peak_rss_bytes'])} (process peak RSS), "
         f"{m['peak_rss_bytes_per_particle']:,.0f} B per particle{above_text}",

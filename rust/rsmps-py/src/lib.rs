@@ -761,6 +761,16 @@ impl Simulation {
         })
     }
 
+    /// `(bytes, seconds)` of one product `y = A x` with the last step's pressure matrix, best
+    /// of `repeats` (the benchmark's roofline; GIL released).
+    #[pyo3(signature = (repeats = 20))]
+    fn matvec_rate(&self, py: Python<'_>, repeats: usize) -> (f64, f64) {
+        with_sim!(&self.inner, s, _D => {
+            let r = py.detach(|| s.matvec_rate(repeats));
+            (r.bytes, r.seconds)
+        })
+    }
+
     /// Totals over the run: steps, PCG iterations, seconds per phase.
     fn stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         with_sim!(&self.inner, s, _D => {
@@ -779,9 +789,28 @@ impl Simulation {
     }
 }
 
+/// `(bytes, seconds)` of the STREAM triad `a = b + s c` over three arrays of `elements` f64 on
+/// the rayon pool of `threads` threads (all CPUs if None), best of `repeats`.
+#[pyfunction]
+#[pyo3(signature = (elements, repeats = 10, threads = None))]
+fn stream_triad(
+    py: Python<'_>,
+    elements: usize,
+    repeats: usize,
+    threads: Option<usize>,
+) -> PyResult<(f64, f64)> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads.unwrap_or(0))
+        .build()
+        .map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let r = py.detach(|| pool.install(|| rsmps::bandwidth::triad(elements, repeats)));
+    Ok((r.bytes, r.seconds))
+}
+
 #[pymodule]
 fn _rsmps(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Simulation>()?;
+    m.add_function(wrap_pyfunction!(stream_triad, m)?)?;
     m.add("SolverError", m.py().get_type::<SolverError>())?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

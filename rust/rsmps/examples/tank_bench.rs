@@ -3,7 +3,35 @@
 //! `cargo run --release --example tank_bench -- 0.01 50 multigrid`
 
 use rsmps::{Kind, Params, PreconditionerKind, Simulation, Vector};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering::Relaxed};
 use std::time::Instant;
+
+/// The system allocator, counting allocations and the bytes they asked for (to check that a
+/// step does not allocate once its workspaces are warm).
+struct Counting;
+
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+static ALLOCATED: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Relaxed);
+        ALLOCATED.fetch_add(layout.size(), Relaxed);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Relaxed);
+        ALLOCATED.fetch_add(new_size, Relaxed);
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
@@ -53,7 +81,12 @@ fn main() {
         rayon::current_num_threads()
     );
     let t0 = Instant::now();
+    // Allocations of the steps after the first five (workspaces grow during those).
+    let mut counted = (0, 0);
     for s in 0..steps {
+        if s == 5 {
+            counted = (ALLOCATIONS.load(Relaxed), ALLOCATED.load(Relaxed));
+        }
         let st = *sim.step().unwrap();
         if s % 10 == 0 || s + 1 == steps {
             println!(
@@ -65,6 +98,14 @@ fn main() {
         }
     }
     let wall = t0.elapsed().as_secs_f64();
+    if steps > 5 {
+        let k = (steps - 5) as f64;
+        println!(
+            "allocations per step after step 5: {:.1} ({:.0} bytes)",
+            (ALLOCATIONS.load(Relaxed) - counted.0) as f64 / k,
+            (ALLOCATED.load(Relaxed) - counted.1) as f64 / k
+        );
+    }
     let st = sim.stats();
     println!(
         "{:.4} s/step, {:.3e} particle-steps/s, {:.1} PCG it/step",

@@ -13,7 +13,7 @@
 //! compressibility `β` of the parameters. Their number is reported in the step statistics.
 
 use crate::kernel::weight;
-use crate::linalg::CsrMatrix;
+use crate::linalg::{CsrMatrix, Value};
 use crate::operators::{with_pressure, Particles};
 use crate::parallel::{prefix_sum, DisjointSlice};
 use crate::particles::Kind;
@@ -148,11 +148,11 @@ impl<const D: usize> PressureSystem<D> {
                     diag += w;
                     if row_of[j] != u32::MAX {
                         oc[e] = row_of[j];
-                        ov[e] = -w;
+                        ov[e] = -w as Value;
                         e += 1;
                     }
                 });
-                ov[0] = diag;
+                ov[0] = diag as Value;
                 let source = src_div * divergence[i] - src_n * (number_density[i] - k.n0) / k.n0;
                 *rhs = -source;
                 *x = previous[i];
@@ -196,7 +196,7 @@ impl<const D: usize> PressureSystem<D> {
         for r in 0..rows {
             if !self.grounded[r] {
                 let d = self.matrix.row_ptr[r];
-                self.matrix.val[d] += kappa;
+                self.matrix.val[d] = (f64::from(self.matrix.val[d]) + kappa) as Value;
                 self.rhs[r] += kappa * previous[self.unknowns[r] as usize];
             }
         }

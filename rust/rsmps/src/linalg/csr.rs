@@ -1,13 +1,21 @@
 //! Compressed sparse rows.
 
+use crate::parallel::CHUNK;
 use rayon::prelude::*;
+
+/// Storage type of the matrix values. Single precision halves the bytes of a value (a product
+/// moves 8 instead of 12 bytes per entry, the bulk of the PCG's memory traffic); products and
+/// sums are carried out in `f64`. The pressure matrix's entries are kernel weights known to far
+/// less than the `6e-8` relative rounding of `f32` (see `docs/performance.md` for its effect on
+/// the validation figures).
+pub type Value = f32;
 
 /// A square sparse matrix in compressed rows: row `i` holds `col[row_ptr[i]..row_ptr[i+1]]`.
 #[derive(Debug, Clone, Default)]
 pub struct CsrMatrix {
     pub row_ptr: Vec<usize>,
     pub col: Vec<u32>,
-    pub val: Vec<f64>,
+    pub val: Vec<Value>,
 }
 
 impl CsrMatrix {
@@ -27,26 +35,105 @@ impl CsrMatrix {
 
     /// The entries of row `i`.
     #[inline(always)]
-    pub fn row(&self, i: usize) -> (&[u32], &[f64]) {
+    pub fn row(&self, i: usize) -> (&[u32], &[Value]) {
         let r = self.row_ptr[i]..self.row_ptr[i + 1];
         (&self.col[r.clone()], &self.val[r])
+    }
+
+    /// `Σ_j a_ij x_j` of row `i` in f64: four partial sums over the entries `k mod 4` (so that
+    /// the additions of a row overlap instead of waiting on each other), combined as
+    /// `(s0 + s1) + (s2 + s3)`, then the remainder. A fixed order: deterministic.
+    #[inline(always)]
+    fn row_dot(&self, i: usize, x: &[f64]) -> f64 {
+        let (c, v) = self.row(i);
+        let mut s = [0.0f64; 4];
+        let mut cc = c.chunks_exact(4);
+        let mut vc = v.chunks_exact(4);
+        for (c4, v4) in (&mut cc).zip(&mut vc) {
+            for k in 0..4 {
+                s[k] += f64::from(v4[k]) * x[c4[k] as usize];
+            }
+        }
+        let mut t = (s[0] + s[1]) + (s[2] + s[3]);
+        for (&j, &a) in cc.remainder().iter().zip(vc.remainder()) {
+            t += f64::from(a) * x[j as usize];
+        }
+        t
+    }
+
+    /// Calls `f(first_row, y_chunk)` for [`CHUNK`]-row pieces of `y` in parallel.
+    #[inline(always)]
+    fn for_row_chunks(&self, y: &mut [f64], f: impl Fn(usize, &mut [f64]) + Sync + Send) {
+        assert_eq!(y.len(), self.n(), "length of the output");
+        y.par_chunks_mut(CHUNK)
+            .enumerate()
+            .for_each(|(c, yc)| f(c * CHUNK, yc));
     }
 
     /// `y = A x`, parallel over rows (each row a gather: deterministic).
     pub fn mul(&self, x: &[f64], y: &mut [f64]) {
         assert_eq!(x.len(), self.n(), "mul: x length");
-        assert_eq!(y.len(), self.n(), "mul: y length");
-        y.par_iter_mut()
+        self.for_row_chunks(y, |o, yc| {
+            for (k, yi) in yc.iter_mut().enumerate() {
+                *yi = self.row_dot(o + k, x);
+            }
+        });
+    }
+
+    /// `y = A x` and returns `xᵀ y`, the sum taken over [`CHUNK`]-row pieces combined in order
+    /// (bitwise what [`crate::parallel::dot`] gives for the same vectors).
+    pub fn mul_dot(&self, x: &[f64], y: &mut [f64], partials: &mut Vec<f64>) -> f64 {
+        assert_eq!(x.len(), self.n(), "mul_dot: x length");
+        assert_eq!(y.len(), self.n(), "mul_dot: y length");
+        y.par_chunks_mut(CHUNK)
             .enumerate()
-            .with_min_len(256)
-            .for_each(|(i, yi)| {
-                let (c, v) = self.row(i);
+            .map(|(c, yc)| {
+                let o = c * CHUNK;
                 let mut s = 0.0;
-                for (&j, &a) in c.iter().zip(v) {
-                    s += a * x[j as usize];
+                for (k, yi) in yc.iter_mut().enumerate() {
+                    *yi = self.row_dot(o + k, x);
+                    s += x[o + k] * *yi;
                 }
-                *yi = s;
-            });
+                s
+            })
+            .collect_into_vec(partials);
+        partials.iter().sum()
+    }
+
+    /// The residual `r = b − A x`.
+    pub fn residual(&self, b: &[f64], x: &[f64], r: &mut [f64]) {
+        assert!(
+            b.len() == self.n() && x.len() == self.n(),
+            "residual: lengths"
+        );
+        self.for_row_chunks(r, |o, rc| {
+            for (k, ri) in rc.iter_mut().enumerate() {
+                *ri = b[o + k] - self.row_dot(o + k, x);
+            }
+        });
+    }
+
+    /// One damped-Jacobi sweep on `A x = b` into `out`: `out = x + ω D⁻¹ (b − A x)`, with
+    /// `inv_diag = D⁻¹`.
+    pub fn jacobi_sweep(
+        &self,
+        inv_diag: &[f64],
+        omega: f64,
+        b: &[f64],
+        x: &[f64],
+        out: &mut [f64],
+    ) {
+        let n = self.n();
+        assert!(
+            inv_diag.len() == n && b.len() == n && x.len() == n,
+            "jacobi_sweep: lengths"
+        );
+        self.for_row_chunks(out, |o, oc| {
+            for (k, yi) in oc.iter_mut().enumerate() {
+                let i = o + k;
+                *yi = x[i] + omega * inv_diag[i] * (b[i] - self.row_dot(i, x));
+            }
+        });
     }
 
     /// The diagonal entries (0 where a row has none).
@@ -58,7 +145,7 @@ impl CsrMatrix {
                 .iter()
                 .zip(v)
                 .find(|(&j, _)| j as usize == i)
-                .map_or(0.0, |(_, &a)| a);
+                .map_or(0.0, |(_, &a)| f64::from(a));
         });
     }
 
@@ -72,7 +159,7 @@ impl CsrMatrix {
             for (j, &v) in row.iter().enumerate() {
                 if v != 0.0 {
                     m.col.push(j as u32);
-                    m.val.push(v);
+                    m.val.push(v as Value);
                 }
             }
             m.row_ptr.push(m.col.len());
@@ -85,7 +172,8 @@ impl CsrMatrix {
 pub(crate) mod tests {
     use super::*;
 
-    /// A random sparse symmetric diagonally dominant matrix (SPD) as dense rows.
+    /// A random sparse symmetric diagonally dominant matrix (SPD) as dense rows, its entries
+    /// exact in [`Value`] (so that dense oracles see the stored matrix).
     pub fn random_spd(n: usize, seed: u64) -> Vec<Vec<f64>> {
         let mut s = seed;
         let mut rnd = move || {
@@ -98,7 +186,7 @@ pub(crate) mod tests {
         for i in 0..n {
             for j in 0..i {
                 if rnd() < 0.1 {
-                    let v = -rnd();
+                    let v = -(rnd() as Value as f64);
                     a[i][j] = v;
                     a[j][i] = v;
                 }
@@ -106,7 +194,7 @@ pub(crate) mod tests {
         }
         for i in 0..n {
             let off: f64 = a[i].iter().map(|v| v.abs()).sum();
-            a[i][i] = off + 0.05 + rnd();
+            a[i][i] = (off + 0.05 + rnd()) as Value as f64;
         }
         a
     }

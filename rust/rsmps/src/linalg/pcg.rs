@@ -2,7 +2,7 @@
 //! with `Default`, a workspace, and `Result<Info, Error>`).
 
 use super::csr::CsrMatrix;
-use crate::parallel::{dot, sum_chunks};
+use crate::parallel::{dot, CHUNK};
 use rayon::prelude::*;
 use std::fmt;
 
@@ -144,8 +144,8 @@ impl Pcg {
         self.p.copy_from_slice(&self.z);
         let mut rz = dot(&self.r, &self.z, &mut self.partials);
         for it in 1..=params.max_iterations {
-            a.mul(&self.p, &mut self.q);
-            let pq = dot(&self.p, &self.q, &mut self.partials);
+            // q = A p fused with pᵀq.
+            let pq = a.mul_dot(&self.p, &mut self.q, &mut self.partials);
             if !(pq > 0.0) || !pq.is_finite() {
                 return Err(PcgError::Breakdown {
                     iteration: it,
@@ -154,22 +154,22 @@ impl Pcg {
             }
             let alpha = rz / pq;
             let (p, q) = (&self.p, &self.q);
-            let r = &mut self.r;
-            // x += αp, r −= αq, fused with ‖r‖² in fixed chunks (deterministic).
-            x.par_chunks_mut(crate::parallel::CHUNK)
-                .zip(r.par_chunks_mut(crate::parallel::CHUNK))
+            // x += αp, r −= αq, fused with ‖r‖² in fixed chunks combined in order.
+            x.par_chunks_mut(CHUNK)
+                .zip(self.r.par_chunks_mut(CHUNK))
                 .enumerate()
-                .for_each(|(c, (xc, rc))| {
-                    let o = c * crate::parallel::CHUNK;
+                .map(|(c, (xc, rc))| {
+                    let o = c * CHUNK;
+                    let mut s = 0.0;
                     for k in 0..xc.len() {
                         xc[k] += alpha * p[o + k];
                         rc[k] -= alpha * q[o + k];
+                        s += rc[k] * rc[k];
                     }
-                });
-            let r = &self.r;
-            let rr = sum_chunks(n, &mut self.partials, |rg| {
-                r[rg].iter().map(|v| v * v).sum()
-            });
+                    s
+                })
+                .collect_into_vec(&mut self.partials);
+            let rr: f64 = self.partials.iter().sum();
             rel = rr.sqrt() / bnorm;
             if !rel.is_finite() {
                 return Err(PcgError::Breakdown {
@@ -188,9 +188,13 @@ impl Pcg {
             let beta = rz_new / rz;
             rz = rz_new;
             self.p
-                .par_iter_mut()
-                .zip(&self.z)
-                .for_each(|(p, z)| *p = z + beta * *p);
+                .par_chunks_mut(CHUNK)
+                .zip(self.z.par_chunks(CHUNK))
+                .for_each(|(p, z)| {
+                    for (p, z) in p.iter_mut().zip(z) {
+                        *p = z + beta * *p;
+                    }
+                });
         }
         Err(PcgError::NotConverged {
             iterations: params.max_iterations,
