@@ -102,6 +102,9 @@ pub fn laplacian_vector<const D: usize>(
 
 /// Pressure gradient at fluid particles, `(D/n0) Σ (p_j ± p̂_i)/r² (r_j − r_i) W(r_ij)`, with
 /// the reference pressure `p̂_i` of the chosen [`GradientModel`]; zero at wall and dummy rows.
+/// One pass over the neighbours: with `f_ij = (r_j − r_i) W / r²` the sum is
+/// `Σ p_j f_ij − p̂_i Σ f_ij`, so the least pressure of the minimum model is found in the same
+/// loop (equal to the two-pass form up to rounding).
 pub fn gradient<const D: usize>(
     p: Particles<D>,
     re: f64,
@@ -112,22 +115,24 @@ pub fn gradient<const D: usize>(
 ) {
     let c = D as f64 / n0;
     out.par_iter_mut().enumerate().for_each(|(i, o)| {
-        let mut s = Vector::<D>::zeros();
-        if p.kind[i] == Kind::Fluid {
-            let reference = match model {
-                GradientModel::Sum => -field[i],
-                GradientModel::Difference => field[i],
-                GradientModel::Minimum => {
-                    let mut m = field[i];
-                    p.for_each_within(i, re, all, |j, _, _| m = m.min(field[j]));
-                    m
-                }
-            };
-            p.for_each_within(i, re, all, |j, d, r| {
-                s += d * ((field[j] - reference) / (r * r) * weight(r, re));
-            });
+        if p.kind[i] != Kind::Fluid {
+            *o = Vector::<D>::zeros();
+            return;
         }
-        *o = s * c;
+        let (mut pf, mut f) = (Vector::<D>::zeros(), Vector::<D>::zeros());
+        let mut m = field[i];
+        p.for_each_within(i, re, all, |j, d, r| {
+            let fij = d * (weight(r, re) / (r * r));
+            pf += fij * field[j];
+            f += fij;
+            m = m.min(field[j]);
+        });
+        let reference = match model {
+            GradientModel::Sum => -field[i],
+            GradientModel::Difference => field[i],
+            GradientModel::Minimum => m,
+        };
+        *o = (pf - f * reference) * c;
     });
 }
 
