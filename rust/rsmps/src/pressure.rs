@@ -14,7 +14,7 @@
 
 use crate::kernel::weight;
 use crate::linalg::{CsrMatrix, Value};
-use crate::operators::{with_pressure, Particles};
+use crate::operators::{all, with_pressure, Particles};
 use crate::parallel::{prefix_sum, DisjointSlice};
 use crate::particles::Kind;
 use crate::Vector;
@@ -34,6 +34,10 @@ pub struct PpeCoefficients {
     pub gamma: f64,
     /// Compressibility `β`, 1/Pa, for enclosed bodies.
     pub compressibility: f64,
+    /// Divergence radius, m, and `D/n0` at that radius (the divergence model of
+    /// [`crate::operators::divergence`]).
+    pub re_divergence: f64,
+    pub divergence: f64,
 }
 
 /// The assembled system and its workspaces.
@@ -62,16 +66,18 @@ impl<const D: usize> PressureSystem<D> {
         self.unknowns.len()
     }
 
-    /// Assembles the PPE at the current positions. `surface`, `number_density`, `divergence` and
-    /// `previous` (pressure, Pa) are per particle; the domain and `l0` define the lattice cells
-    /// (particles of the initial lattice sit at cell centres).
+    /// Assembles the PPE at the current positions. `surface`, `number_density`, `velocity` (u*,
+    /// m/s) and `previous` (pressure, Pa) are per particle; the domain and `l0` define the
+    /// lattice cells (particles of the initial lattice sit at cell centres). The velocity
+    /// divergence of the source term is summed in the first pass over each row's neighbours
+    /// (the same sum as [`crate::operators::divergence`], needed at the unknowns only).
     #[allow(clippy::too_many_arguments)]
     pub fn assemble(
         &mut self,
         p: Particles<D>,
         surface: &[bool],
         number_density: &[f64],
-        divergence: &[f64],
+        velocity: &[Vector<D>],
         previous: &[f64],
         k: PpeCoefficients,
         domain: (Vector<D>, Vector<D>),
@@ -92,31 +98,44 @@ impl<const D: usize> PressureSystem<D> {
         }
         let rows = self.unknowns.len();
         let (row_of, unknowns) = (&self.row_of, &self.unknowns);
-        // Pass 1: entries per row, and whether the row touches a surface particle.
+        // Pass 1: entries per row, whether the row touches a surface particle, and the velocity
+        // divergence (kept in `rhs` until pass 2 turns it into the source).
         self.counts.resize(rows, 0);
         self.grounded.resize(rows, false);
+        self.rhs.resize(rows, 0.0);
+        let reach = k.re.max(k.re_divergence);
+        let (re2, rd) = (k.re * k.re, k.re_divergence);
+        let rd2 = rd * rd;
         self.counts
             .par_iter_mut()
             .zip(self.grounded.par_iter_mut())
+            .zip(self.rhs.par_iter_mut())
             .enumerate()
-            .for_each(|(r, (count, grounded))| {
+            .for_each(|(r, ((count, grounded), div))| {
                 let i = unknowns[r] as usize;
-                let (mut c, mut g) = (1u32, false);
-                p.for_each_within(i, k.re, with_pressure, |j, _, _| {
-                    if row_of[j] == u32::MAX {
-                        g = true;
-                    } else {
-                        c += 1;
+                let (mut c, mut g, mut s) = (1u32, false, 0.0);
+                let ui = velocity[i];
+                p.for_each_within(i, reach, all, |j, d, dist| {
+                    let r2 = d.norm_squared();
+                    if r2 < rd2 {
+                        s += (velocity[j] - ui).dot(&d) / (dist * dist) * weight(dist, rd);
+                    }
+                    if p.kind[j].has_pressure() && r2 < re2 {
+                        if row_of[j] == u32::MAX {
+                            g = true;
+                        } else {
+                            c += 1;
+                        }
                     }
                 });
                 *count = c;
                 *grounded = g;
+                *div = s * k.divergence;
             });
         prefix_sum(&self.counts, &mut self.matrix.row_ptr);
         let nnz = self.matrix.row_ptr[rows];
         self.matrix.col.resize(nnz, 0);
         self.matrix.val.resize(nnz, 0.0);
-        self.rhs.resize(rows, 0.0);
         self.x.resize(rows, 0.0);
         self.coords.resize(rows, [0; D]);
         let cols = DisjointSlice::new(&mut self.matrix.col);
@@ -153,7 +172,7 @@ impl<const D: usize> PressureSystem<D> {
                     }
                 });
                 ov[0] = diag as Value;
-                let source = src_div * divergence[i] - src_n * (number_density[i] - k.n0) / k.n0;
+                let source = src_div * *rhs - src_n * (number_density[i] - k.n0) / k.n0;
                 *rhs = -source;
                 *x = previous[i];
                 let xi = p.positions[i];

@@ -251,17 +251,6 @@ impl<const D: usize> Simulation<D> {
         sec.surface = lap(&mut clock);
 
         // 5. Pressure Poisson equation.
-        operators::divergence(
-            Particles {
-                positions: &self.positions,
-                kind: &self.kind,
-                neighbors: &self.neighbors,
-            },
-            prm.re_gradient * l0,
-            c.n0_gradient,
-            &self.velocities,
-            &mut self.work_scalar,
-        );
         let k = PpeCoefficients {
             re: re_lap,
             laplacian: 2.0 * D as f64 / (c.n0_laplacian * c.lambda),
@@ -270,6 +259,8 @@ impl<const D: usize> Simulation<D> {
             time_step: dt,
             gamma: prm.source_gamma,
             compressibility: prm.compressibility,
+            re_divergence: prm.re_gradient * l0,
+            divergence: D as f64 / c.n0_gradient,
         };
         let view = Particles {
             positions: &self.positions,
@@ -280,7 +271,7 @@ impl<const D: usize> Simulation<D> {
             view,
             &self.surface,
             &self.number_density,
-            &self.work_scalar,
+            &self.velocities,
             &self.pressure,
             k,
             (self.domain_min, self.domain_max),
