@@ -87,7 +87,12 @@ fn main() {
         if s == 5 {
             counted = (ALLOCATIONS.load(Relaxed), ALLOCATED.load(Relaxed));
         }
+        let before = ALLOCATIONS.load(Relaxed);
         let st = *sim.step().unwrap();
+        let during = ALLOCATIONS.load(Relaxed) - before;
+        if s >= 5 && during > 0 && std::env::var_os("TANK_BENCH_ALLOCS").is_some() {
+            println!("step {s}: {during} allocations");
+        }
         if s % 10 == 0 || s + 1 == steps {
             println!(
                 "step {s}: pcg {} it, unknowns {}, {:.4} s",
@@ -116,6 +121,8 @@ fn main() {
     for (name, s) in st.seconds.named() {
         println!("  {name:<13} {:.4} s/step", s / steps as f64);
     }
+    let (rows, nnz) = sim.multigrid_levels();
+    println!("multigrid levels: rows {rows:?}, entries {nnz:?}");
     let mv = sim.matvec_rate(20);
     let tr = rsmps::bandwidth::triad((mv.bytes / 24.0) as usize, 20);
     let big = rsmps::bandwidth::triad(1 << 25, 5);

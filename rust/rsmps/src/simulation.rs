@@ -49,6 +49,9 @@ pub struct Simulation<const D: usize> {
     /// Internal index → index in the caller's arrays: particles are kept sorted by cell (for
     /// cache locality) and every accessor returns the caller's order.
     pub(crate) order: Vec<u32>,
+    /// Scratch of [`Simulation::reorder`].
+    reorder_done: Vec<bool>,
+    reorder_inverse: Vec<u32>,
     pub(crate) domain_min: Vector<D>,
     pub(crate) domain_max: Vector<D>,
     pub(crate) constants: Constants,
@@ -66,6 +69,33 @@ pub struct Simulation<const D: usize> {
     /// One record per step not yet taken by the caller.
     pub(crate) step_log: Vec<StepRecord>,
     pub(crate) stats: RunStats,
+}
+
+/// `v[k] = old v[perm[k]]` for every `k`, in place by following the permutation's cycles
+/// (`done` is scratch of `v.len()`).
+fn permute<T: Copy>(v: &mut [T], perm: &[u32], done: &mut [bool]) {
+    assert!(
+        v.len() == perm.len() && done.len() == perm.len(),
+        "permute: lengths"
+    );
+    done.iter_mut().for_each(|d| *d = false);
+    for start in 0..v.len() {
+        if done[start] {
+            continue;
+        }
+        let first = v[start];
+        let mut j = start;
+        loop {
+            done[j] = true;
+            let k = perm[j] as usize;
+            if k == start {
+                v[j] = first;
+                break;
+            }
+            v[j] = v[k];
+            j = k;
+        }
+    }
 }
 
 /// The nearest wall particle of every dummy (ties to the lower index). Walls and dummies are at
@@ -173,6 +203,8 @@ impl<const D: usize> Simulation<D> {
             surface: vec![false; n],
             wall_of,
             order: (0..n as u32).collect(),
+            reorder_done: Vec::new(),
+            reorder_inverse: Vec::new(),
             domain_min,
             domain_max,
             constants,
@@ -256,27 +288,28 @@ impl<const D: usize> Simulation<D> {
     }
 
     /// Sorts the particles by cell of the grid (for locality of every neighbour loop). Leaves
-    /// the order alone if a particle is outside the grid (the next step reports it).
+    /// the order alone if a particle is outside the grid (the next step reports it). Permutes
+    /// in place, cycle by cycle, with scratch kept between calls: no allocation once warm.
     pub(crate) fn reorder(&mut self) {
         if self.grid.build(&self.positions).is_err() {
             return;
         }
-        let perm = self.grid.cell_order().to_vec();
-        let mut inverse = vec![0u32; perm.len()];
+        let perm = self.grid.cell_order();
+        let n = perm.len();
+        let (done, inverse) = (&mut self.reorder_done, &mut self.reorder_inverse);
+        inverse.resize(n, 0);
         for (new, &old) in perm.iter().enumerate() {
             inverse[old as usize] = new as u32;
         }
-        fn permute<T: Copy>(v: &mut Vec<T>, perm: &[u32]) {
-            *v = perm.iter().map(|&o| v[o as usize]).collect();
-        }
-        permute(&mut self.positions, &perm);
-        permute(&mut self.velocities, &perm);
-        permute(&mut self.kind, &perm);
-        permute(&mut self.pressure, &perm);
-        permute(&mut self.number_density, &perm);
-        permute(&mut self.surface, &perm);
-        permute(&mut self.order, &perm);
-        permute(&mut self.wall_of, &perm);
+        done.resize(n, false);
+        permute(&mut self.positions, perm, done);
+        permute(&mut self.velocities, perm, done);
+        permute(&mut self.kind, perm, done);
+        permute(&mut self.pressure, perm, done);
+        permute(&mut self.number_density, perm, done);
+        permute(&mut self.surface, perm, done);
+        permute(&mut self.order, perm, done);
+        permute(&mut self.wall_of, perm, done);
         for w in &mut self.wall_of {
             if *w != u32::MAX {
                 *w = inverse[*w as usize];
@@ -492,6 +525,14 @@ impl<const D: usize> Simulation<D> {
             }
             Ok(())
         })
+    }
+
+    /// Rows of each multigrid level and stored entries of each matrix (level 0: the pressure
+    /// matrix) at the last step.
+    pub fn multigrid_levels(&self) -> (Vec<usize>, Vec<usize>) {
+        let mut nnz = vec![self.system.matrix.nnz()];
+        nnz.extend(self.multigrid.coarse_nnz());
+        (self.multigrid.level_sizes(), nnz)
     }
 
     /// Rate of the product `y = A x` with the pressure matrix of the last step (best of

@@ -95,6 +95,11 @@ impl<const D: usize> Multigrid<D> {
         (0..self.n_levels).map(|k| self.levels[k].x.len()).collect()
     }
 
+    /// Stored entries of each coarse level's matrix (level 0 is the caller's, not counted).
+    pub fn coarse_nnz(&self) -> Vec<usize> {
+        (1..self.n_levels).map(|k| self.levels[k].a.nnz()).collect()
+    }
+
     /// Builds the hierarchy for `a` whose unknown `i` has lattice coordinates `coords[i]`
     /// (doubled signed offsets from the centre, see the module docs). `reach` bounds the coupling
     /// distance of `a` in lattice units (the Laplacian radius / l0).
