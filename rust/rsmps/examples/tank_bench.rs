@@ -3,7 +3,35 @@
 //! `cargo run --release --example tank_bench -- 0.01 50 multigrid`
 
 use rsmps::{Kind, Params, PreconditionerKind, Simulation, Vector};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering::Relaxed};
 use std::time::Instant;
+
+/// The system allocator, counting allocations and the bytes they asked for (to check that a
+/// step does not allocate once its workspaces are warm).
+struct Counting;
+
+static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+static ALLOCATED: AtomicUsize = AtomicUsize::new(0);
+
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Relaxed);
+        ALLOCATED.fetch_add(layout.size(), Relaxed);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Relaxed);
+        ALLOCATED.fetch_add(new_size, Relaxed);
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
@@ -53,8 +81,18 @@ fn main() {
         rayon::current_num_threads()
     );
     let t0 = Instant::now();
+    // Allocations of the steps after the first five (workspaces grow during those).
+    let mut counted = (0, 0);
     for s in 0..steps {
+        if s == 5 {
+            counted = (ALLOCATIONS.load(Relaxed), ALLOCATED.load(Relaxed));
+        }
+        let before = ALLOCATIONS.load(Relaxed);
         let st = *sim.step().unwrap();
+        let during = ALLOCATIONS.load(Relaxed) - before;
+        if s >= 5 && during > 0 && std::env::var_os("TANK_BENCH_ALLOCS").is_some() {
+            println!("step {s}: {during} allocations");
+        }
         if s % 10 == 0 || s + 1 == steps {
             println!(
                 "step {s}: pcg {} it, unknowns {}, {:.4} s",
@@ -65,6 +103,14 @@ fn main() {
         }
     }
     let wall = t0.elapsed().as_secs_f64();
+    if steps > 5 {
+        let k = (steps - 5) as f64;
+        println!(
+            "allocations per step after step 5: {:.1} ({:.0} bytes)",
+            (ALLOCATIONS.load(Relaxed) - counted.0) as f64 / k,
+            (ALLOCATED.load(Relaxed) - counted.1) as f64 / k
+        );
+    }
     let st = sim.stats();
     println!(
         "{:.4} s/step, {:.3e} particle-steps/s, {:.1} PCG it/step",
@@ -75,4 +121,29 @@ fn main() {
     for (name, s) in st.seconds.named() {
         println!("  {name:<13} {:.4} s/step", s / steps as f64);
     }
+    let (rows, nnz) = sim.multigrid_levels();
+    println!("multigrid levels: rows {rows:?}, entries {nnz:?}");
+    let mv = sim.matvec_rate(20);
+    let tr = rsmps::bandwidth::triad((mv.bytes / 24.0) as usize, 20);
+    let big = rsmps::bandwidth::triad(1 << 25, 5);
+    println!(
+        "matvec {:.1} GB/s ({:.1} MB, {:.3} ms); triad {:.1} GB/s at the same size, {:.1} GB/s at 768 MiB",
+        mv.gigabytes_per_second(),
+        mv.bytes / 1e6,
+        mv.seconds * 1e3,
+        tr.gigabytes_per_second(),
+        big.gigabytes_per_second()
+    );
+    // Fingerprint of the final state (FNV-1a over the bits of positions and pressures): equal
+    // fingerprints mean bitwise equal results.
+    let mut h = 0xcbf29ce484222325u64;
+    let mut eat = |v: f64| {
+        h ^= v.to_bits();
+        h = h.wrapping_mul(0x100000001b3);
+    };
+    for x in sim.positions() {
+        x.iter().for_each(|v| eat(*v));
+    }
+    sim.pressure().into_iter().for_each(&mut eat);
+    println!("fingerprint {h:016x}");
 }
