@@ -43,14 +43,22 @@ def cli_env() -> dict[str, str]:
     return env
 
 
+def _default_sigint() -> None:
+    # A shell without job control starts background commands with SIGINT ignored, and Python
+    # keeps an ignored SIGINT ignored: run under such a shell (as CI may be), the child would
+    # never see the test's Ctrl-C. Give it the default disposition, as a terminal would.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def rsmps_cli(*args: str) -> subprocess.Popen[str]:
-    """`rsmps ARGS` in a child process, stdout and stderr piped."""
+    """`rsmps ARGS` in a child process, stdout and stderr piped, SIGINT at its default."""
     return subprocess.Popen(
         [sys.executable, "-m", "rsmps", *args],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
         env=cli_env(),
+        preexec_fn=_default_sigint,
     )
 
 
