@@ -3,12 +3,14 @@
 use crate::parallel::CHUNK;
 use rayon::prelude::*;
 
-/// Storage type of the matrix values. Single precision halves the bytes of a value (a product
-/// moves 8 instead of 12 bytes per entry, the bulk of the PCG's memory traffic); products and
-/// sums are carried out in `f64`. The pressure matrix's entries are kernel weights known to far
-/// less than the `6e-8` relative rounding of `f32` (see `docs/performance.md` for its effect on
-/// the validation figures).
-pub type Value = f32;
+/// Storage type of the matrix values; products and sums are carried out in `f64`. `f32` would
+/// halve the bytes of a value (a product moves 8 instead of 12 bytes per entry, the bulk of the
+/// PCG's memory traffic), and the validation figures barely move with it, but it raises the
+/// round-off that the flow's chaos amplifies from 1e-16 to 6e-8: the seed's mirror-image cases
+/// 2 and 4 (l0 = 20 mm) then differ by 4.9/18.9/7.1 % of the peak at B1/B2/B3 within 1.5 periods,
+/// against 0.13/0.15/0.00 % in `f64`, failing the mirror-symmetry validation. Kept `f64` until
+/// a mirror-exact summation or a lower-noise scheme makes `f32` safe.
+pub type Value = f64;
 
 /// A square sparse matrix in compressed rows: row `i` holds `col[row_ptr[i]..row_ptr[i+1]]`.
 #[derive(Debug, Clone, Default)]
