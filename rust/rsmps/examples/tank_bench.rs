@@ -115,6 +115,10 @@ fn main() {
         tr.gigabytes_per_second(),
         big.gigabytes_per_second()
     );
+    println!(
+        "preconditioner application {:.3} ms (best of 20)",
+        sim.preconditioner_seconds(20) * 1e3
+    );
     // Fingerprint of the final state (FNV-1a over the bits of positions and pressures): equal
     // fingerprints mean bitwise equal results.
     let mut h = 0xcbf29ce484222325u64;

@@ -26,7 +26,7 @@ impl Rate {
 }
 
 /// Best of `repeats` timings of `f`.
-fn best(repeats: usize, mut f: impl FnMut()) -> f64 {
+pub fn best(repeats: usize, mut f: impl FnMut()) -> f64 {
     (0..repeats.max(1))
         .map(|_| {
             let t = Instant::now();

@@ -10,9 +10,6 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 // Loops over the `D` axes index several arrays at once; indices read clearer than zips.
 #![allow(clippy::needless_range_loop)]
-// `linalg::csr::Value` is a switch between f32 and f64 storage: its conversions to f64 are real
-// for f32 and no-ops for f64, so they stay written out.
-#![allow(clippy::useless_conversion, clippy::unnecessary_cast)]
 
 pub mod bandwidth;
 pub mod checkpoint;

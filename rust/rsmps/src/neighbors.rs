@@ -18,21 +18,29 @@ struct Block {
     indices: Vec<u32>,
 }
 
+/// Relative margin on the squared radius of the `f32` distance test: far above its rounding
+/// (about 1e-6 relative, see [`NeighborList::build`]), so no pair within the radius is missed.
+const F32_MARGIN: f64 = 1e-4;
+
 /// Per-thread scratch of the search: the candidates of one cell's neighbourhood, coordinates
-/// stored axis by axis (`coords[d * m + k]`) so that the distance test vectorises.
+/// relative to `origin` in `f32`, stored axis by axis (`coords[d * m + k]`) so that the
+/// distance test vectorises over twice as many lanes as in `f64`.
 #[derive(Default)]
 struct Scratch {
     cell: usize,
+    /// The first `D` entries are used (D ≤ 3).
+    origin: [f64; 3],
     idx: Vec<u32>,
-    coords: Vec<f64>,
-    r2: Vec<f64>,
+    coords: Vec<f32>,
+    r2: Vec<f32>,
 }
 
 thread_local! {
     static SCRATCH: RefCell<Scratch> = RefCell::new(Scratch::default());
 }
 
-/// For each particle, the indices of all other particles closer than `radius`.
+/// For each particle, the indices of all other particles closer than `radius`, and possibly a
+/// few up to `radius · (1 + 1e-4)` (every operator tests the distance again, in `f64`).
 #[derive(Debug, Clone, Default)]
 pub struct NeighborList {
     blocks: Vec<Block>,
@@ -61,7 +69,11 @@ impl NeighborList {
     /// same positions with `cell_size ≥ radius`. One parallel pass over blocks of consecutive
     /// particles: the candidates of a cell's 3^D neighbourhood are gathered once for all the
     /// particles of that cell that follow each other in storage (particles are kept sorted by
-    /// cell), and tested with a vectorised distance loop and a branch-free compaction. Each
+    /// cell), and tested with a vectorised distance loop and a branch-free compaction. The test
+    /// runs in `f32` on coordinates relative to a point of the cell (offsets below 3 cells, so
+    /// rounded to 2e-8 of a cell; the squared distance to about 1e-6 relative) against the
+    /// squared radius enlarged by [`F32_MARGIN`]: every pair within `radius` is kept, with at
+    /// worst a few just beyond it, which every operator's own distance test drops. Each
     /// block writes only its own rows, in the order of [`CellGrid::for_each_near`], so the result
     /// does not depend on the thread count. Rows where `skip[i]` is true are left empty (dummy
     /// particles need no list). No allocation once the buffers have grown to their size.
@@ -78,7 +90,7 @@ impl NeighborList {
         );
         let n = positions.len();
         assert_eq!(grid.cell_of().len(), n, "grid built for other particles");
-        let r2max = radius * radius;
+        let r2max = (radius * radius * (1.0 + F32_MARGIN)) as f32;
         self.radius = radius;
         let nb = n.div_ceil(BLOCK);
         if self.blocks.len() != nb {
@@ -96,7 +108,7 @@ impl NeighborList {
                     if !skip(i) {
                         let c = cell_of[i] as usize;
                         if c != s.cell {
-                            gather(grid, positions, c, s);
+                            gather(grid, positions, c, &positions[i], s);
                         }
                         select(s, &positions[i], i as u32, r2max, &mut blk.indices);
                     }
@@ -108,9 +120,19 @@ impl NeighborList {
     }
 }
 
-/// Candidates of cell `c`'s neighbourhood into the scratch.
-fn gather<const D: usize>(grid: &CellGrid<D>, positions: &[Vector<D>], c: usize, s: &mut Scratch) {
+/// Candidates of cell `c`'s neighbourhood into the scratch, relative to `origin` (a point of
+/// the cell).
+fn gather<const D: usize>(
+    grid: &CellGrid<D>,
+    positions: &[Vector<D>],
+    c: usize,
+    origin: &Vector<D>,
+    s: &mut Scratch,
+) {
     s.cell = c;
+    for d in 0..D {
+        s.origin[d] = origin[d];
+    }
     s.idx.clear();
     grid.for_each_near_run(c, |run| s.idx.extend_from_slice(run));
     let m = s.idx.len();
@@ -118,27 +140,29 @@ fn gather<const D: usize>(grid: &CellGrid<D>, positions: &[Vector<D>], c: usize,
     for (k, &j) in s.idx.iter().enumerate() {
         let x = &positions[j as usize];
         for d in 0..D {
-            s.coords[d * m + k] = x[d];
+            s.coords[d * m + k] = (x[d] - s.origin[d]) as f32;
         }
     }
     s.r2.resize(m, 0.0);
 }
 
-/// Appends to `out` the candidates `j ≠ i` with `|x_j − x_i|² < r2max` (the squared distance
-/// summed axis by axis in order, exactly as `norm_squared`), in candidate order.
+/// Appends to `out` the candidates `j ≠ i` with `|x_j − x_i|² < r2max` (in `f32`, relative to
+/// the scratch's origin), in candidate order.
 #[inline]
-fn select<const D: usize>(s: &mut Scratch, xi: &Vector<D>, i: u32, r2max: f64, out: &mut Vec<u32>) {
+fn select<const D: usize>(s: &mut Scratch, xi: &Vector<D>, i: u32, r2max: f32, out: &mut Vec<u32>) {
     let m = s.idx.len();
     let r2 = &mut s.r2[..m];
     let x0 = &s.coords[..m];
+    let xi0 = (xi[0] - s.origin[0]) as f32;
     for (r, &x) in r2.iter_mut().zip(x0) {
-        let t = x - xi[0];
+        let t = x - xi0;
         *r = t * t;
     }
     for d in 1..D {
         let xd = &s.coords[d * m..(d + 1) * m];
+        let xid = (xi[d] - s.origin[d]) as f32;
         for (r, &x) in r2.iter_mut().zip(xd) {
-            let t = x - xi[d];
+            let t = x - xid;
             *r += t * t;
         }
     }
@@ -180,8 +204,8 @@ mod tests {
         v
     }
 
-    /// The grid finds exactly the brute-force neighbours, for radii just below and just above
-    /// the list radius (pairs at re·(1 ± 1e-9) land on the right side).
+    /// The lists hold every brute-force neighbour once, for radii just below and just above the
+    /// cell size (pairs at re·(1 ± 1e-9)), and no pair beyond the `f32` test's margin.
     #[test]
     fn grid_matches_brute_force() {
         let l0 = 0.01;
@@ -199,12 +223,20 @@ mod tests {
             let mut nl = NeighborList::default();
             nl.build(&grid, &pos, radius, |_| false);
             for i in 0..pos.len() {
-                let mut got: Vec<u32> = nl.of(i).to_vec();
-                got.sort();
-                let want: Vec<u32> = (0..pos.len() as u32)
-                    .filter(|&j| j as usize != i && (pos[j as usize] - pos[i]).norm() < radius)
-                    .collect();
-                assert_eq!(got, want, "particle {i}, radius {radius}");
+                let got: Vec<u32> = nl.of(i).to_vec();
+                let dist = |j: u32| (pos[j as usize] - pos[i]).norm();
+                // every pair within the radius, each once ...
+                let within = (0..pos.len() as u32).filter(|&j| j as usize != i && dist(j) < radius);
+                for j in within {
+                    assert_eq!(
+                        got.iter().filter(|&&k| k == j).count(),
+                        1,
+                        "{i}-{j}, {radius}"
+                    );
+                }
+                // ... and nothing beyond the f32 test's margin, nor the particle itself
+                let slack = radius * (1.0 + 2.0 * F32_MARGIN).sqrt();
+                assert!(got.iter().all(|&j| j as usize != i && dist(j) < slack));
             }
         }
     }

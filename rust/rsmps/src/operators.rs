@@ -79,6 +79,45 @@ pub fn number_density<const D: usize>(p: Particles<D>, re: f64, out: &mut [f64])
     });
 }
 
+/// Number density (as [`number_density`], radius `re`) and the velocity divergence (as
+/// [`divergence`], radius `re_div` with its `n0_div`) at every non-dummy particle, in one pass
+/// over the neighbours: the step needs both at the same positions `r*`. Bitwise equal to the two
+/// separate operators.
+#[allow(clippy::too_many_arguments)]
+pub fn number_density_and_divergence<const D: usize>(
+    p: Particles<D>,
+    re: f64,
+    re_div: f64,
+    n0_div: f64,
+    velocity: &[Vector<D>],
+    density: &mut [f64],
+    div: &mut [f64],
+) {
+    let c = D as f64 / n0_div;
+    let (re2, rd2) = (re * re, re_div * re_div);
+    density
+        .par_iter_mut()
+        .zip(div.par_iter_mut())
+        .enumerate()
+        .for_each(|(i, (n, dv))| {
+            let (mut sn, mut sd) = (0.0, 0.0);
+            if p.kind[i].has_pressure() {
+                let ui = velocity[i];
+                p.for_each_within(i, re.max(re_div), all, |j, d, r| {
+                    let r2 = d.norm_squared();
+                    if r2 < re2 {
+                        sn += weight(r, re);
+                    }
+                    if r2 < rd2 {
+                        sd += (velocity[j] - ui).dot(&d) / (r * r) * weight(r, re_div);
+                    }
+                });
+            }
+            *n = sn;
+            *dv = sd * c;
+        });
+}
+
 /// Laplacian of a vector field at fluid particles, seed eq. (4):
 /// `⟨∇²φ⟩_i = (2D/(n0 λ)) Σ (φ_j − φ_i) W(r_ij)`; zero at wall and dummy rows.
 pub fn laplacian_vector<const D: usize>(
@@ -215,6 +254,17 @@ pub(crate) mod tests {
         // divergence of u = x (∇·u = D)
         let mut div = vec![0.0; pos.len()];
         divergence(p, re, lc.n0, &pos, &mut div);
+        // the fused pass gives bitwise the same, with radii that differ and a field that varies
+        let u: Vec<Vector<D>> = pos.iter().map(|x| x.map(|c| (37.0 * c).sin())).collect();
+        for (rn, rd) in [(re, re), (re, 0.8 * re), (0.9 * re, re)] {
+            let (mut n1, mut d1) = (vec![0.0; pos.len()], vec![0.0; pos.len()]);
+            number_density(p, rn, &mut n1);
+            divergence(p, rd, 1.7, &u, &mut d1);
+            let (mut n2, mut d2) = (vec![1.0; pos.len()], vec![1.0; pos.len()]);
+            number_density_and_divergence(p, rn, rd, 1.7, &u, &mut n2, &mut d2);
+            assert!(n1.iter().zip(&n2).all(|(a, b)| a.to_bits() == b.to_bits()));
+            assert!(d1.iter().zip(&d2).all(|(a, b)| a.to_bits() == b.to_bits()));
+        }
         let mut checked = 0;
         for i in 0..pos.len() {
             if interior(&pos[i], 3.0 * l0) {

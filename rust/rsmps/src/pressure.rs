@@ -13,12 +13,16 @@
 //! compressibility `β` of the parameters. Their number is reported in the step statistics.
 
 use crate::kernel::weight;
-use crate::linalg::{CsrMatrix, Value};
-use crate::operators::{all, with_pressure, Particles};
+use crate::linalg::CsrMatrix;
+use crate::operators::{with_pressure, Particles};
 use crate::parallel::{prefix_sum, DisjointSlice};
 use crate::particles::Kind;
 use crate::Vector;
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Rows per parallel piece of the enclosed-body sweeps.
+const SWEEP_PIECE: usize = 4096;
 
 /// The physical coefficients of the assembly.
 #[derive(Debug, Clone, Copy)]
@@ -34,10 +38,6 @@ pub struct PpeCoefficients {
     pub gamma: f64,
     /// Compressibility `β`, 1/Pa, for enclosed bodies.
     pub compressibility: f64,
-    /// Divergence radius, m, and `D/n0` at that radius (the divergence model of
-    /// [`crate::operators::divergence`]).
-    pub re_divergence: f64,
-    pub divergence: f64,
 }
 
 /// The assembled system and its workspaces.
@@ -57,8 +57,8 @@ pub struct PressureSystem<const D: usize> {
     /// Rows of enclosed bodies in the last assembly.
     pub enclosed: usize,
     counts: Vec<u32>,
+    /// Rows connected to a surface particle.
     grounded: Vec<bool>,
-    queue: Vec<u32>,
 }
 
 impl<const D: usize> PressureSystem<D> {
@@ -66,18 +66,18 @@ impl<const D: usize> PressureSystem<D> {
         self.unknowns.len()
     }
 
-    /// Assembles the PPE at the current positions. `surface`, `number_density`, `velocity` (u*,
-    /// m/s) and `previous` (pressure, Pa) are per particle; the domain and `l0` define the
-    /// lattice cells (particles of the initial lattice sit at cell centres). The velocity
-    /// divergence of the source term is summed in the first pass over each row's neighbours
-    /// (the same sum as [`crate::operators::divergence`], needed at the unknowns only).
+    /// Assembles the PPE at the current positions. `surface`, `number_density`, `divergence`
+    /// (the velocity divergence of u*, 1/s, from
+    /// [`crate::operators::number_density_and_divergence`]) and `previous` (pressure, Pa) are per
+    /// particle; the domain and `l0` define the lattice cells (particles of the initial lattice
+    /// sit at cell centres).
     #[allow(clippy::too_many_arguments)]
     pub fn assemble(
         &mut self,
         p: Particles<D>,
         surface: &[bool],
         number_density: &[f64],
-        velocity: &[Vector<D>],
+        divergence: &[f64],
         previous: &[f64],
         k: PpeCoefficients,
         domain: (Vector<D>, Vector<D>),
@@ -98,39 +98,25 @@ impl<const D: usize> PressureSystem<D> {
         }
         let rows = self.unknowns.len();
         let (row_of, unknowns) = (&self.row_of, &self.unknowns);
-        // Pass 1: entries per row, whether the row touches a surface particle, and the velocity
-        // divergence (kept in `rhs` until pass 2 turns it into the source).
+        // Pass 1: entries per row, and whether the row touches a surface particle.
         self.counts.resize(rows, 0);
         self.grounded.resize(rows, false);
         self.rhs.resize(rows, 0.0);
-        let reach = k.re.max(k.re_divergence);
-        let (re2, rd) = (k.re * k.re, k.re_divergence);
-        let rd2 = rd * rd;
         self.counts
             .par_iter_mut()
             .zip(self.grounded.par_iter_mut())
-            .zip(self.rhs.par_iter_mut())
             .enumerate()
-            .for_each(|(r, ((count, grounded), div))| {
-                let i = unknowns[r] as usize;
-                let (mut c, mut g, mut s) = (1u32, false, 0.0);
-                let ui = velocity[i];
-                p.for_each_within(i, reach, all, |j, d, dist| {
-                    let r2 = d.norm_squared();
-                    if r2 < rd2 {
-                        s += (velocity[j] - ui).dot(&d) / (dist * dist) * weight(dist, rd);
-                    }
-                    if p.kind[j].has_pressure() && r2 < re2 {
-                        if row_of[j] == u32::MAX {
-                            g = true;
-                        } else {
-                            c += 1;
-                        }
+            .for_each(|(r, (count, grounded))| {
+                let (mut c, mut g) = (1u32, false);
+                p.for_each_within(unknowns[r] as usize, k.re, with_pressure, |j, _, _| {
+                    if row_of[j] == u32::MAX {
+                        g = true;
+                    } else {
+                        c += 1;
                     }
                 });
                 *count = c;
                 *grounded = g;
-                *div = s * k.divergence;
             });
         prefix_sum(&self.counts, &mut self.matrix.row_ptr);
         let nnz = self.matrix.row_ptr[rows];
@@ -167,12 +153,12 @@ impl<const D: usize> PressureSystem<D> {
                     diag += w;
                     if row_of[j] != u32::MAX {
                         oc[e] = row_of[j];
-                        ov[e] = -w as Value;
+                        ov[e] = -w;
                         e += 1;
                     }
                 });
-                ov[0] = diag as Value;
-                let source = src_div * *rhs - src_n * (number_density[i] - k.n0) / k.n0;
+                ov[0] = diag;
+                let source = src_div * divergence[i] - src_n * (number_density[i] - k.n0) / k.n0;
                 *rhs = -source;
                 *x = previous[i];
                 let xi = p.positions[i];
@@ -186,28 +172,57 @@ impl<const D: usize> PressureSystem<D> {
     }
 
     /// Marks every row connected to a surface particle; the rest get the compressible term.
+    ///
+    /// The connected closure of the rows that touch a surface particle, found by sweeps over the
+    /// rows alternately forwards and backwards, each in parallel pieces: a row not yet marked is
+    /// marked when one of its entries is, until a sweep marks nothing. Marks only ever go from
+    /// false to true and a row is marked only next to a marked row, so whatever order the pieces
+    /// run in, the sweeps stop at the same set: the closure, the same for any thread count. A
+    /// sweep reads only the rows still unmarked and stops a row at its first marked entry, so it
+    /// costs about one pass over the matrix in all (a search queue visited the rows in search
+    /// order, a cache miss per row, on one thread), and a path that runs monotonically through
+    /// the row order is covered in one sweep.
     fn treat_enclosed(&mut self, k: PpeCoefficients, previous: &[f64]) {
         let rows = self.n();
-        self.queue.clear();
-        for (r, g) in self.grounded.iter().enumerate() {
-            if *g {
-                self.queue.push(r as u32);
+        // SAFETY: `AtomicBool` has the size, alignment and bit validity of `bool`, and the
+        // slice is borrowed exclusively for the sweeps.
+        let g: &[AtomicBool] =
+            unsafe { &*(self.grounded.as_mut_slice() as *mut [bool] as *const [AtomicBool]) };
+        let a = &self.matrix;
+        let visit = |r: usize| -> bool {
+            if g[r].load(Ordering::Relaxed) {
+                return false;
             }
-        }
-        let mut head = 0;
-        while head < self.queue.len() {
-            let r = self.queue[head] as usize;
-            head += 1;
-            let (cols, _) = self.matrix.row(r);
-            for &j in &cols[1..] {
-                let j = j as usize;
-                if !self.grounded[j] {
-                    self.grounded[j] = true;
-                    self.queue.push(j as u32);
-                }
+            let (cols, _) = a.row(r);
+            let hit = cols[1..]
+                .iter()
+                .any(|&j| g[j as usize].load(Ordering::Relaxed));
+            if hit {
+                g[r].store(true, Ordering::Relaxed);
             }
+            hit
+        };
+        let mut forward = true;
+        loop {
+            let marked = (0..rows.div_ceil(SWEEP_PIECE))
+                .into_par_iter()
+                .map(|c| {
+                    let piece = c * SWEEP_PIECE..((c + 1) * SWEEP_PIECE).min(rows);
+                    let mut any = false;
+                    if forward {
+                        piece.for_each(|r| any |= visit(r));
+                    } else {
+                        piece.rev().for_each(|r| any |= visit(r));
+                    }
+                    any
+                })
+                .reduce(|| false, |x, y| x || y);
+            if !marked {
+                break;
+            }
+            forward = !forward;
         }
-        self.enclosed = rows - self.queue.len();
+        self.enclosed = self.grounded.par_iter().filter(|g| !**g).count();
         if self.enclosed == 0 {
             return;
         }
@@ -215,8 +230,111 @@ impl<const D: usize> PressureSystem<D> {
         for r in 0..rows {
             if !self.grounded[r] {
                 let d = self.matrix.row_ptr[r];
-                self.matrix.val[d] = (f64::from(self.matrix.val[d]) + kappa) as Value;
+                self.matrix.val[d] += kappa;
                 self.rhs[r] += kappa * previous[self.unknowns[r] as usize];
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Rows of random points in a box joined within `radius` (a random geometric graph: chains,
+    /// islands and loops in every direction of the row order), as the matrix structure, and
+    /// `seeds` random rows marked as touching the surface.
+    fn random_system(n: usize, radius: f64, seeds: usize, seed: u64) -> PressureSystem<3> {
+        let mut s = seed;
+        let mut rnd = move || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let pts: Vec<[f64; 3]> = (0..n).map(|_| [rnd(), rnd(), rnd()]).collect();
+        let mut sys = PressureSystem::<3>::default();
+        sys.matrix.row_ptr.push(0);
+        for (i, a) in pts.iter().enumerate() {
+            sys.matrix.col.push(i as u32);
+            sys.matrix.val.push(1.0);
+            for (j, b) in pts.iter().enumerate() {
+                let d2: f64 = (0..3).map(|d| (a[d] - b[d]).powi(2)).sum();
+                if j != i && d2 < radius * radius {
+                    sys.matrix.col.push(j as u32);
+                    sys.matrix.val.push(-0.1);
+                }
+            }
+            sys.matrix.row_ptr.push(sys.matrix.col.len());
+        }
+        sys.unknowns = (0..n as u32).collect();
+        sys.rhs = vec![0.0; n];
+        sys.grounded = vec![false; n];
+        for _ in 0..seeds {
+            sys.grounded[(rnd() * n as f64) as usize] = true;
+        }
+        sys
+    }
+
+    /// The rows reachable from the seeds, by a plain breadth-first search.
+    fn reachable(sys: &PressureSystem<3>) -> Vec<bool> {
+        let mut seen = sys.grounded.clone();
+        let mut queue: Vec<usize> = (0..seen.len()).filter(|&r| seen[r]).collect();
+        while let Some(r) = queue.pop() {
+            for &j in &sys.matrix.row(r).0[1..] {
+                if !seen[j as usize] {
+                    seen[j as usize] = true;
+                    queue.push(j as usize);
+                }
+            }
+        }
+        seen
+    }
+
+    fn coefficients() -> PpeCoefficients {
+        PpeCoefficients {
+            re: 1.0,
+            laplacian: 1.0,
+            n0: 1.0,
+            density: 1000.0,
+            time_step: 0.01,
+            gamma: 0.0,
+            compressibility: 1e-7,
+        }
+    }
+
+    /// The sweeps find exactly the rows a breadth-first search reaches, on one thread and on
+    /// four, and only the others get the compressible term on their diagonal and right-hand side.
+    #[test]
+    fn enclosed_rows_are_those_no_search_from_the_surface_reaches() {
+        // Near the percolation radius: many islands, some long winding ones.
+        for (seed, radius, seeds) in [(1, 0.045, 3), (2, 0.05, 1), (3, 0.042, 20), (4, 0.1, 0)] {
+            let sys = random_system(9000, radius, seeds, seed);
+            let want = reachable(&sys);
+            let enclosed = want.iter().filter(|g| !**g).count();
+            assert!(
+                seeds == 0 || (enclosed > 0 && enclosed < want.len()),
+                "{enclosed}"
+            );
+            let previous = vec![100.0; want.len()];
+            for threads in [1, 4] {
+                let mut s = sys.clone();
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(threads)
+                    .build()
+                    .unwrap()
+                    .install(|| s.treat_enclosed(coefficients(), &previous));
+                assert_eq!(s.grounded, want, "seed {seed}, {threads} threads");
+                assert_eq!(s.enclosed, enclosed);
+                let kappa = 1000.0 * 1e-7 / 1e-4;
+                for r in 0..want.len() {
+                    let (diag, rhs) = (s.matrix.val[s.matrix.row_ptr[r]], s.rhs[r]);
+                    if want[r] {
+                        assert_eq!((diag, rhs), (1.0, 0.0));
+                    } else {
+                        assert_eq!((diag, rhs), (1.0 + kappa, kappa * 100.0));
+                    }
+                }
             }
         }
     }

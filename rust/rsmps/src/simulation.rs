@@ -42,6 +42,8 @@ pub struct Simulation<const D: usize> {
     pub(crate) kind: Vec<Kind>,
     pub(crate) pressure: Vec<f64>,
     pub(crate) number_density: Vec<f64>,
+    /// Velocity divergence of u* at the unknowns, 1/s (the PPE's source), step scratch.
+    pub(crate) divergence: Vec<f64>,
     pub(crate) surface: Vec<bool>,
     /// For each dummy particle the wall particle whose pressure it carries (`u32::MAX` for
     /// fluid and wall particles, and for a dummy with no wall particle near it).
@@ -200,6 +202,7 @@ impl<const D: usize> Simulation<D> {
             kind,
             pressure: vec![0.0; n],
             number_density: vec![0.0; n],
+            divergence: vec![0.0; n],
             surface: vec![false; n],
             wall_of,
             order: (0..n as u32).collect(),
@@ -539,6 +542,22 @@ impl<const D: usize> Simulation<D> {
     /// `repeats`; an empty rate before the first step), for the benchmark's roofline.
     pub fn matvec_rate(&self, repeats: usize) -> crate::bandwidth::Rate {
         crate::bandwidth::matvec(&self.system.matrix, repeats)
+    }
+
+    /// Seconds of one application of the preconditioner to the last step's right-hand side
+    /// (best of `repeats`; 0 before the first step), for the benchmark's breakdown of a PCG
+    /// iteration.
+    pub fn preconditioner_seconds(&mut self, repeats: usize) -> f64 {
+        let sys = &self.system;
+        if sys.n() == 0 {
+            return 0.0;
+        }
+        let m: &mut dyn crate::linalg::Preconditioner = match self.params.preconditioner {
+            PreconditionerKind::Jacobi => &mut self.jacobi,
+            PreconditionerKind::Multigrid => &mut self.multigrid,
+        };
+        let mut z = vec![0.0; sys.n()];
+        crate::bandwidth::best(repeats, || m.apply(&sys.matrix, &sys.rhs, &mut z))
     }
 
     pub(crate) fn setup_preconditioner(&mut self) {

@@ -107,7 +107,8 @@ fn lap(t: &mut Instant) -> f64 {
 }
 
 impl<const D: usize> Simulation<D> {
-    /// Number density and free-surface flags at the current positions.
+    /// Number density, velocity divergence (of the PPE's source) and free-surface flags at the
+    /// current positions and velocities.
     pub(crate) fn update_surface(&mut self) {
         let l0 = self.params.spacing;
         let re = self.params.re_number_density * l0;
@@ -116,7 +117,16 @@ impl<const D: usize> Simulation<D> {
             kind: &self.kind,
             neighbors: &self.neighbors,
         };
-        operators::number_density(p, re, &mut self.number_density);
+        self.divergence.resize(self.positions.len(), 0.0);
+        operators::number_density_and_divergence(
+            p,
+            re,
+            self.params.re_gradient * l0,
+            self.constants.n0_gradient,
+            &self.velocities,
+            &mut self.number_density,
+            &mut self.divergence,
+        );
         let t = SurfaceThresholds {
             n_low: self.params.surface_n_low,
             n_high: self.params.surface_n_high,
@@ -259,8 +269,6 @@ impl<const D: usize> Simulation<D> {
             time_step: dt,
             gamma: prm.source_gamma,
             compressibility: prm.compressibility,
-            re_divergence: prm.re_gradient * l0,
-            divergence: D as f64 / c.n0_gradient,
         };
         let view = Particles {
             positions: &self.positions,
@@ -271,7 +279,7 @@ impl<const D: usize> Simulation<D> {
             view,
             &self.surface,
             &self.number_density,
-            &self.velocities,
+            &self.divergence,
             &self.pressure,
             k,
             (self.domain_min, self.domain_max),

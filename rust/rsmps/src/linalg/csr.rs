@@ -1,26 +1,63 @@
-//! Compressed sparse rows.
+//! Compressed sparse rows, with values stored in `f64` or `f32`.
 
 use crate::parallel::CHUNK;
 use rayon::prelude::*;
 
-/// Storage type of the matrix values; products and sums are carried out in `f64`. `f32` would
-/// halve the bytes of a value (a product moves 8 instead of 12 bytes per entry, the bulk of the
-/// PCG's memory traffic), and the validation figures barely move with it, but it raises the
-/// round-off that the flow's chaos amplifies from 1e-16 to 6e-8: the seed's mirror-image cases
-/// 2 and 4 (l0 = 20 mm) then differ by 4.9/18.9/7.1 % of the peak at B1/B2/B3 within 1.5 periods,
-/// against 0.13/0.15/0.00 % in `f64`, failing the mirror-symmetry validation. Kept `f64` until
-/// a mirror-exact summation or a lower-noise scheme makes `f32` safe.
-pub type Value = f64;
-
-/// A square sparse matrix in compressed rows: row `i` holds `col[row_ptr[i]..row_ptr[i+1]]`.
-#[derive(Debug, Clone, Default)]
-pub struct CsrMatrix {
-    pub row_ptr: Vec<usize>,
-    pub col: Vec<u32>,
-    pub val: Vec<Value>,
+/// A stored matrix value: products and sums are carried out in `f64` whatever the storage.
+///
+/// The pressure matrix is `f64`. `f32` storage halves the bytes of a value (a product moves 8
+/// instead of 12 bytes per entry, the bulk of the PCG's memory traffic), but as the PCG's
+/// operator it raises the round-off that the flow's chaos amplifies from 1e-16 to 6e-8: the
+/// seed's mirror-image cases 2 and 4 (l0 = 20 mm) then differ by 4.9/18.9/7.1 % of the peak at
+/// B1/B2/B3 within 1.5 periods, against 0.13/0.15/0.00 % in `f64`. The multigrid
+/// preconditioner stores its copies in `f32` (see [`crate::linalg::multigrid`]): there the
+/// rounding changes the path of the iteration, not the system it converges to.
+pub trait Entry: Copy + Default + Send + Sync + Into<f64> + 'static {
+    /// The nearest stored value.
+    fn from_f64(v: f64) -> Self;
 }
 
-impl CsrMatrix {
+impl Entry for f64 {
+    #[inline(always)]
+    fn from_f64(v: f64) -> Self {
+        v
+    }
+}
+
+impl Entry for f32 {
+    #[inline(always)]
+    fn from_f64(v: f64) -> Self {
+        v as f32
+    }
+}
+
+/// A borrowed matrix in compressed rows: row `i` holds `col[row_ptr[i]..row_ptr[i+1]]`, its
+/// values `val[..]` at the same positions. A view may pair one matrix's structure with values
+/// stored elsewhere (the multigrid's `f32` copy of the pressure matrix).
+#[derive(Debug, Clone, Copy)]
+pub struct Csr<'a, V> {
+    pub row_ptr: &'a [usize],
+    pub col: &'a [u32],
+    pub val: &'a [V],
+}
+
+/// A square sparse matrix in compressed rows, owning its arrays.
+#[derive(Debug, Clone, Default)]
+pub struct CsrMatrix<V = f64> {
+    pub row_ptr: Vec<usize>,
+    pub col: Vec<u32>,
+    pub val: Vec<V>,
+}
+
+impl<V: Entry> CsrMatrix<V> {
+    pub fn view(&self) -> Csr<'_, V> {
+        Csr {
+            row_ptr: &self.row_ptr,
+            col: &self.col,
+            val: &self.val,
+        }
+    }
+
     /// Number of rows.
     pub fn n(&self) -> usize {
         self.row_ptr.len().saturating_sub(1)
@@ -32,12 +69,60 @@ impl CsrMatrix {
 
     /// Bytes of one stored value.
     pub fn value_bytes(&self) -> usize {
-        std::mem::size_of_val(&self.val.first().copied().unwrap_or_default())
+        std::mem::size_of::<V>()
     }
 
     /// The entries of row `i`.
     #[inline(always)]
-    pub fn row(&self, i: usize) -> (&[u32], &[Value]) {
+    pub fn row(&self, i: usize) -> (&[u32], &[V]) {
+        let r = self.row_ptr[i]..self.row_ptr[i + 1];
+        (&self.col[r.clone()], &self.val[r])
+    }
+
+    /// `y = A x` (see [`Csr::mul`]).
+    pub fn mul(&self, x: &[f64], y: &mut [f64]) {
+        self.view().mul(x, y)
+    }
+
+    /// `y = A x` and `xᵀ y` (see [`Csr::mul_dot`]).
+    pub fn mul_dot(&self, x: &[f64], y: &mut [f64], partials: &mut Vec<f64>) -> f64 {
+        self.view().mul_dot(x, y, partials)
+    }
+
+    /// The diagonal entries (see [`Csr::diagonal`]).
+    pub fn diagonal(&self, out: &mut Vec<f64>) {
+        self.view().diagonal(out)
+    }
+
+    /// Builds a matrix from dense rows (tests and small coarse problems).
+    pub fn from_dense(a: &[Vec<f64>]) -> Self {
+        let mut m = CsrMatrix {
+            row_ptr: vec![0],
+            col: Vec::new(),
+            val: Vec::new(),
+        };
+        for row in a {
+            for (j, &v) in row.iter().enumerate() {
+                if v != 0.0 {
+                    m.col.push(j as u32);
+                    m.val.push(V::from_f64(v));
+                }
+            }
+            m.row_ptr.push(m.col.len());
+        }
+        m
+    }
+}
+
+impl<'a, V: Entry> Csr<'a, V> {
+    /// Number of rows.
+    pub fn n(&self) -> usize {
+        self.row_ptr.len().saturating_sub(1)
+    }
+
+    /// The entries of row `i`.
+    #[inline(always)]
+    pub fn row(&self, i: usize) -> (&'a [u32], &'a [V]) {
         let r = self.row_ptr[i]..self.row_ptr[i + 1];
         (&self.col[r.clone()], &self.val[r])
     }
@@ -53,12 +138,12 @@ impl CsrMatrix {
         let mut vc = v.chunks_exact(4);
         for (c4, v4) in (&mut cc).zip(&mut vc) {
             for k in 0..4 {
-                s[k] += f64::from(v4[k]) * x[c4[k] as usize];
+                s[k] += v4[k].into() * x[c4[k] as usize];
             }
         }
         let mut t = (s[0] + s[1]) + (s[2] + s[3]);
         for (&j, &a) in cc.remainder().iter().zip(vc.remainder()) {
-            t += f64::from(a) * x[j as usize];
+            t += a.into() * x[j as usize];
         }
         t
     }
@@ -147,26 +232,8 @@ impl CsrMatrix {
                 .iter()
                 .zip(v)
                 .find(|(&j, _)| j as usize == i)
-                .map_or(0.0, |(_, &a)| f64::from(a));
+                .map_or(0.0, |(_, &a)| a.into());
         });
-    }
-
-    /// Builds a matrix from dense rows (tests and small coarse problems).
-    pub fn from_dense(a: &[Vec<f64>]) -> Self {
-        let mut m = CsrMatrix {
-            row_ptr: vec![0],
-            ..Default::default()
-        };
-        for row in a {
-            for (j, &v) in row.iter().enumerate() {
-                if v != 0.0 {
-                    m.col.push(j as u32);
-                    m.val.push(v as Value);
-                }
-            }
-            m.row_ptr.push(m.col.len());
-        }
-        m
     }
 }
 
@@ -175,7 +242,7 @@ pub(crate) mod tests {
     use super::*;
 
     /// A random sparse symmetric diagonally dominant matrix (SPD) as dense rows, its entries
-    /// exact in [`Value`] (so that dense oracles see the stored matrix).
+    /// exact in `f32` (so that dense oracles see either stored matrix).
     pub fn random_spd(n: usize, seed: u64) -> Vec<Vec<f64>> {
         let mut s = seed;
         let mut rnd = move || {
@@ -188,7 +255,7 @@ pub(crate) mod tests {
         for i in 0..n {
             for j in 0..i {
                 if rnd() < 0.1 {
-                    let v = -(rnd() as Value as f64);
+                    let v = -(rnd() as f32 as f64);
                     a[i][j] = v;
                     a[j][i] = v;
                 }
@@ -196,7 +263,7 @@ pub(crate) mod tests {
         }
         for i in 0..n {
             let off: f64 = a[i].iter().map(|v| v.abs()).sum();
-            a[i][i] = (off + 0.05 + rnd()) as Value as f64;
+            a[i][i] = (off + 0.05 + rnd()) as f32 as f64;
         }
         a
     }
@@ -204,7 +271,7 @@ pub(crate) mod tests {
     #[test]
     fn csr_product_matches_dense() {
         let a = random_spd(300, 7);
-        let m = CsrMatrix::from_dense(&a);
+        let m = CsrMatrix::<f64>::from_dense(&a);
         let x: Vec<f64> = (0..300).map(|i| (i as f64).sin()).collect();
         let mut y = vec![0.0; 300];
         m.mul(&x, &mut y);

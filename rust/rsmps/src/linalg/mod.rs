@@ -5,5 +5,5 @@ pub mod dense;
 pub mod multigrid;
 pub mod pcg;
 
-pub use csr::{CsrMatrix, Value};
+pub use csr::{Csr, CsrMatrix, Entry};
 pub use pcg::{Pcg, PcgError, PcgInfo, PcgParams, Preconditioner};

@@ -14,7 +14,7 @@
 //! the coarsest level. Every loop is a
 //! gather, so the result does not depend on the thread count.
 
-use super::csr::{CsrMatrix, Value};
+use super::csr::{Csr, CsrMatrix, Entry};
 use super::dense::Cholesky;
 use super::pcg::Preconditioner;
 use rayon::prelude::*;
@@ -49,10 +49,18 @@ impl Default for MultigridParams {
     }
 }
 
+/// Storage of the preconditioner's matrices: its own coarse levels and its copy of the fine
+/// values. `f32` halves the bytes of a value against the pressure matrix's `f64`, and two of the
+/// three passes over the fine matrix in one PCG iteration are the V-cycle's. The rounding (6e-8
+/// relative) perturbs the preconditioner only: the V-cycle stays symmetric positive definite
+/// (a rounded symmetric matrix is symmetric), the PCG's operator, residual and stopping test stay
+/// in `f64`, so the solve still converges to the same tolerance of the `f64` system.
+pub type Stored = f32;
+
 #[derive(Debug, Clone, Default)]
 struct Level<const D: usize> {
-    /// This level's matrix (level 0 uses the caller's).
-    a: CsrMatrix,
+    /// This level's matrix (level 0 uses the caller's structure with `Multigrid::fine_val`).
+    a: CsrMatrix<Stored>,
     inv_diag: Vec<f64>,
     /// Doubled signed offsets from the centre (see the module docs).
     coords: Vec<[i32; D]>,
@@ -63,6 +71,8 @@ struct Level<const D: usize> {
     members: Vec<u32>,
     /// Scratch of the counting sort that fills `members`.
     fill: Vec<usize>,
+    /// Window key of each node's aggregate (scratch of the Galerkin product).
+    key: Vec<i32>,
     /// Per-block buffers of the Galerkin product that builds this level's matrix.
     blocks: Vec<RowBlock>,
     b: Vec<f64>,
@@ -75,6 +85,8 @@ struct Level<const D: usize> {
 pub struct Multigrid<const D: usize> {
     params: MultigridParams,
     levels: Vec<Level<D>>,
+    /// The fine matrix's values in [`Stored`] precision, at the caller's `col` positions.
+    fine_val: Vec<Stored>,
     n_levels: usize,
     cell_map: Vec<u32>,
     dense: Vec<f64>,
@@ -114,6 +126,11 @@ impl<const D: usize> Multigrid<D> {
             l0.coords.extend_from_slice(coords);
             a.diagonal(&mut l0.inv_diag);
             invert(&mut l0.inv_diag);
+            self.fine_val.resize(a.nnz(), 0.0);
+            self.fine_val
+                .par_iter_mut()
+                .zip(&a.val)
+                .for_each(|(s, &v)| *s = Stored::from_f64(v));
             for v in [&mut l0.x, &mut l0.r] {
                 v.resize(a.n(), 0.0);
             }
@@ -136,9 +153,13 @@ impl<const D: usize> Multigrid<D> {
             let fine = &mut fine[k];
             let coarse = &mut coarse[0];
             aggregate(fine, coarse, &mut self.cell_map);
-            let fa = if k == 0 { a } else { &fine.a };
+            window_keys(fine, &coarse.coords, r);
             let mut blocks = std::mem::take(&mut coarse.blocks);
-            galerkin(fa, fine, coarse, &mut blocks, r);
+            if k == 0 {
+                galerkin(a.view(), fine, coarse, &mut blocks, r);
+            } else {
+                galerkin(fine.a.view(), fine, coarse, &mut blocks, r);
+            }
             coarse.blocks = blocks;
             let nc = coarse.coords.len();
             coarse.a.diagonal(&mut coarse.inv_diag);
@@ -153,8 +174,11 @@ impl<const D: usize> Multigrid<D> {
         }
         self.n_levels = k + 1;
         // Dense factor of the coarsest level.
-        let last = &self.levels[k];
-        let m = if k == 0 { a } else { &last.a };
+        let m = if k == 0 {
+            fine_view(a, &self.fine_val)
+        } else {
+            self.levels[k].a.view()
+        };
         let n = m.n();
         self.coarse_ok = false;
         if n <= 4 * COARSEST {
@@ -178,7 +202,7 @@ const PIECE: usize = crate::parallel::CHUNK;
 /// Damped-Jacobi smoothing of `A x = b` from `x = 0`: `x = ω D⁻¹ b`, then `sweeps − 1` more
 /// sweeps (`r` is scratch; the vectors are swapped, not copied).
 fn smooth_from_zero(
-    a: &CsrMatrix,
+    a: Csr<Stored>,
     inv_diag: &[f64],
     b: &[f64],
     x: &mut Vec<f64>,
@@ -194,6 +218,15 @@ fn smooth_from_zero(
     for _ in 1..sweeps {
         a.jacobi_sweep(inv_diag, omega, b, x, r);
         std::mem::swap(x, r);
+    }
+}
+
+/// The fine matrix `a` with the values `val` (its [`Stored`] copy).
+fn fine_view<'a>(a: &'a CsrMatrix, val: &'a [Stored]) -> Csr<'a, Stored> {
+    Csr {
+        row_ptr: &a.row_ptr,
+        col: &a.col,
+        val,
     }
 }
 
@@ -299,7 +332,25 @@ struct RowBlock {
     /// Entries per row.
     len: Vec<u32>,
     col: Vec<u32>,
-    val: Vec<Value>,
+    val: Vec<Stored>,
+}
+
+/// `K(t) = Σ_d ⌊t_d/2⌋ wᵈ` of doubled offsets `t` for a window of width `w` (see [`galerkin`]).
+#[inline(always)]
+fn window_key<const D: usize>(t: &[i32; D], width: usize) -> i64 {
+    t.iter()
+        .fold(0i64, |k, &c| k * width as i64 + (c >> 1) as i64)
+}
+
+/// The window key of every fine node's aggregate into `fine.key`, for [`galerkin`] with
+/// reach `r`.
+fn window_keys<const D: usize>(fine: &mut Level<D>, coarse: &[[i32; D]], r: i64) {
+    let width = (2 * r + 1) as usize;
+    fine.key.resize(fine.agg.len(), 0);
+    fine.key
+        .par_iter_mut()
+        .zip(&fine.agg)
+        .for_each(|(k, &g)| *k = window_key(&coarse[g as usize], width) as i32);
 }
 
 /// Coarse matrix `Pᵀ A P`: row `I` sums the fine rows of its members, columns merged by
@@ -307,8 +358,8 @@ struct RowBlock {
 /// One pass over blocks of coarse rows into per-block buffers (kept between calls), then the
 /// blocks are copied into the CSR arrays: no allocation once warm, and the same entries in the
 /// same order for any thread count.
-fn galerkin<const D: usize>(
-    a: &CsrMatrix,
+fn galerkin<V: Entry, const D: usize>(
+    a: Csr<V>,
     fine: &Level<D>,
     coarse: &mut Level<D>,
     blocks: &mut Vec<RowBlock>,
@@ -318,27 +369,37 @@ fn galerkin<const D: usize>(
     let width = (2 * r + 1) as usize;
     let size = width.pow(D as u32);
     let coords = &coarse.coords;
+    // The window slot of aggregate `J` in the row of aggregate `I` is
+    // `Σ_d ((t_J − t_I)/2 + r) wᵈ` (t the doubled offsets, of equal parity along each axis, so
+    // `(t_J − t_I)/2 = ⌊t_J/2⌋ − ⌊t_I/2⌋`): with the key `K(t) = Σ_d ⌊t_d/2⌋ wᵈ` of every
+    // node's aggregate precomputed, a slot is `K_J − K_I + K_centre`, one load and two adds per
+    // entry (`fine.key`, from `window_keys`). The couplings stay within the window by the bound
+    // `r` of `setup` (checked per axis in debug builds).
+    let centre = (0..D).fold(0i64, |k, _| k * width as i64 + r);
     let sum_row = |w: &mut Window, ci: usize| {
         let me = coords[ci];
+        let base = centre - window_key(&me, width);
         for &i in &fine.members[fine.start[ci]..fine.start[ci + 1]] {
             let (cols, vals) = a.row(i as usize);
             for (&j, &v) in cols.iter().zip(vals) {
-                let cj = fine.agg[j as usize];
-                let other = coords[cj as usize];
-                let mut slot = 0usize;
-                for d in 0..D {
-                    let off = ((other[d] - me[d]) / 2) as i64 + r;
-                    assert!(
-                        (0..width as i64).contains(&off),
-                        "multigrid: coupling beyond the aggregation window"
-                    );
-                    slot = slot * width + off as usize;
+                let slot = (base + fine.key[j as usize] as i64) as usize;
+                #[cfg(debug_assertions)]
+                {
+                    let other = coords[fine.agg[j as usize] as usize];
+                    for d in 0..D {
+                        let off = ((other[d] - me[d]) / 2) as i64 + r;
+                        assert!(
+                            (0..width as i64).contains(&off),
+                            "multigrid: coupling beyond the aggregation window"
+                        );
+                    }
                 }
                 if w.col[slot] == u32::MAX {
+                    let cj = fine.agg[j as usize];
                     w.col[slot] = cj;
                     w.touched.push(slot);
                 }
-                w.val[slot] += f64::from(v);
+                w.val[slot] += Into::<f64>::into(v);
             }
         }
         w.touched.sort_unstable();
@@ -365,7 +426,7 @@ fn galerkin<const D: usize>(
                     blk.len.push(w.touched.len() as u32);
                     for &s in &w.touched {
                         blk.col.push(w.col[s]);
-                        blk.val.push(w.val[s] as Value);
+                        blk.val.push(Stored::from_f64(w.val[s]));
                         w.val[s] = 0.0;
                         w.col[s] = u32::MAX;
                     }
@@ -410,7 +471,11 @@ impl<const D: usize> Preconditioner for Multigrid<D> {
         for k in 0..last {
             let (head, tail) = self.levels.split_at_mut(k + 1);
             let lvl = &mut head[k];
-            let m = if k == 0 { a } else { &lvl.a };
+            let m = if k == 0 {
+                fine_view(a, &self.fine_val)
+            } else {
+                lvl.a.view()
+            };
             let b: &[f64] = if k == 0 { r } else { &lvl.b };
             smooth_from_zero(m, &lvl.inv_diag, b, &mut lvl.x, &mut lvl.r, sweeps, omega);
             m.residual(b, &lvl.x, &mut lvl.r);
@@ -430,7 +495,11 @@ impl<const D: usize> Preconditioner for Multigrid<D> {
         // Coarsest.
         {
             let lvl = &mut self.levels[last];
-            let m = if last == 0 { a } else { &lvl.a };
+            let m = if last == 0 {
+                fine_view(a, &self.fine_val)
+            } else {
+                lvl.a.view()
+            };
             let b: &[f64] = if last == 0 { r } else { &lvl.b };
             if self.coarse_ok {
                 lvl.x.copy_from_slice(b);
@@ -456,7 +525,11 @@ impl<const D: usize> Preconditioner for Multigrid<D> {
         for k in (0..last).rev() {
             let (head, tail) = self.levels.split_at_mut(k + 1);
             let lvl = &mut head[k];
-            let m = if k == 0 { a } else { &lvl.a };
+            let m = if k == 0 {
+                fine_view(a, &self.fine_val)
+            } else {
+                lvl.a.view()
+            };
             let b: &[f64] = if k == 0 { r } else { &lvl.b };
             let xc = &tail[0].x;
             lvl.x
@@ -517,7 +590,7 @@ mod tests {
                     row.sort_by_key(|e| e.0);
                     for (c, v) in row {
                         m.col.push(c);
-                        m.val.push(v as Value);
+                        m.val.push(v);
                     }
                     m.row_ptr.push(m.col.len());
                 }
