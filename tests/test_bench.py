@@ -102,3 +102,41 @@ def test_bench_rejects_unknown_benchmark() -> None:
     )
     assert proc.returncode == 2
     assert "B9" in proc.stderr
+
+
+def test_bench_starts_from_a_run_checkpoint(tmp_path: Path) -> None:
+    """`--from RUN_DIR` measures the steps after the run's checkpoint, not from rest; a run of
+    another case is refused with the case key that differs."""
+    case = ROOT / "cases" / "dam_break_2d.toml"
+    run_dir = tmp_path / "run"
+    subprocess.run(
+        [sys.executable, "-m", "rsmps", "run", str(case), "--end", "0.02", "--out", str(run_dir)],
+        check=True,
+        capture_output=True,
+        timeout=300,
+    )
+    out = tmp_path / "bench.json"
+    cmd = [sys.executable, "-m", "rsmps.bench", "B1", "--steps", "2", "--warmup", "0"]
+    proc = subprocess.run(
+        cmd + ["--from", str(run_dir), "--json", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert proc.returncode == 0, proc.stderr
+    r = json.loads(out.read_text(encoding="utf-8"))["benchmarks"][0]
+    assert r["start"]["checkpoint"] == str(run_dir)
+    assert r["start"]["time_s"] == pytest.approx(0.02, abs=1e-3)
+    assert "start        checkpoint of" in proc.stdout
+
+    other = tmp_path / "other"
+    subprocess.run(
+        [sys.executable, "-m", "rsmps", "run", str(case), "--end", "0.002", "--spacing", "0.004"]
+        + ["--out", str(other)],
+        check=True,
+        capture_output=True,
+        timeout=300,
+    )
+    proc = subprocess.run(cmd + ["--from", str(other)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode != 0
+    assert "spacing" in proc.stderr

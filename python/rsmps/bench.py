@@ -40,6 +40,7 @@ from typing import Any
 
 from rsmps._version import __version__
 from rsmps.case import load_case
+from rsmps.checkpoint import check_case, read_checkpoint
 from rsmps.errors import RsmpsError
 from rsmps.geometry import build_tank
 from rsmps.run import create_simulation
@@ -228,10 +229,13 @@ def measure(
     warmup: int = DEFAULT_WARMUP,
     threads: int | None = None,
     cases_dir: Path | None = None,
+    start: Path | None = None,
 ) -> dict[str, Any]:
     """Run `bench` in this process and return its figures (the JSON record of one benchmark).
 
-    Peak memory is the process's: call this once per process for a per-case figure.
+    `start`: a run directory of the benchmark's case (`rsmps run CASE --spacing ... --out DIR`)
+    whose checkpoint the steps start from, to measure a developed flow instead of the tank at
+    rest. Peak memory is the process's: call this once per process for a per-case figure.
     """
     n_steps = bench.steps if steps is None else steps
     if n_steps < 1:
@@ -247,6 +251,15 @@ def measure(
     particles = build_tank(case)
     t2 = time.perf_counter()
     sim = create_simulation(case, particles, threads=threads)
+    start_time = 0.0
+    if start is not None:
+        ckpt = read_checkpoint(start)
+        check_case(case, ckpt)
+        try:
+            sim.restore(ckpt.core)
+        except ValueError as e:
+            raise RsmpsError(f"{ckpt.path} does not fit {path}: {e}") from e
+        start_time = ckpt.time
     t3 = time.perf_counter()
     counts = particles.counts()
     n = counts.total
@@ -295,6 +308,7 @@ def measure(
             "preconditioner": case.solver.preconditioner,
             "pcg_tolerance": case.solver.pcg_tolerance,
         },
+        "start": {"checkpoint": str(start) if start else None, "time_s": start_time},
         "threads": int(after.get("threads", 0)) or None,
         "particles": {
             "total": n,
@@ -377,6 +391,13 @@ def format_block(r: dict[str, Any], machine: dict[str, Any]) -> str:
         + (f" with {override}" if override else "")
         + f" (l0 = {c['spacing_m'] * 1e3:g} mm, dt = {c['time_step_s']:g} s, "
         f"{c['preconditioner']} PCG to {c['pcg_tolerance']:g})",
+        "  start        "
+        + (
+            f"checkpoint of {_display_path(r['start']['checkpoint'])} at t = "
+            f"{r['start']['time_s']:g} s"
+            if r["start"]["checkpoint"]
+            else "the tank at rest (t = 0)"
+        ),
         f"  particles    {p['total']:,} (fluid {p['fluid']:,}, wall {p['wall']:,}, "
         f"dummy {p['dummy']:,})",
         f"  steps        {r['steps']:,} measured, after {r['warmup_steps']} warm-up step"
@@ -466,6 +487,15 @@ def _parser() -> argparse.ArgumentParser:
         "--cases", type=Path, metavar="DIR", help=f"cases directory (default {default_cases_dir()})"
     )
     p.add_argument(
+        "--from",
+        dest="start",
+        type=Path,
+        metavar="RUN_DIR",
+        help="start from the checkpoint of this run of the benchmark's case (a developed flow) "
+        "instead of the tank at rest; e.g. `rsmps run cases/seed/seed_case1_sway.toml --spacing "
+        "0.01 --end 2 --out runs/b2-flow`, then `--from runs/b2-flow B2`",
+    )
+    p.add_argument(
         "--one",
         metavar="B",
         help="run one benchmark in this process (what the top-level command spawns per benchmark)",
@@ -482,6 +512,8 @@ def _child_args(args: argparse.Namespace, name: str, json_path: Path) -> list[st
         cmd += ["--threads", str(args.threads)]
     if args.cases is not None:
         cmd += ["--cases", str(args.cases)]
+    if args.start is not None:
+        cmd += ["--from", str(args.start)]
     return cmd
 
 
@@ -494,6 +526,7 @@ def _run_one(args: argparse.Namespace) -> int:
             warmup=args.warmup,
             threads=args.threads,
             cases_dir=args.cases,
+            start=args.start,
         )
     except (RsmpsError, RuntimeError, OSError) as e:  # incl. the extension's SolverError
         print(f"rsmps.bench {args.one}: {type(e).__name__}: {e}", file=sys.stderr)
