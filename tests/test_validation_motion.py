@@ -142,9 +142,16 @@ def test_spinning_tank_surface_is_a_paraboloid(tmp_path: Path) -> None:
 
 
 def sloshing_tank(  # type: ignore[no-untyped-def]
-    tmp_path: Path, dimension: int, spacing: float, step: float, end: float, breadth: float = 0.35
+    tmp_path: Path,
+    dimension: int,
+    spacing: float,
+    step: float,
+    end: float,
+    breadth: float = 0.35,
+    tolerance: float | None = None,
 ):
-    """The seed's tank (L = 0.8 m, h = 0.25 m, closed; 3D breadth 0.35 m unless given), at rest."""
+    """The seed's tank (L = 0.8 m, h = 0.25 m, closed; 3D breadth 0.35 m unless given), at rest;
+    `tolerance`: the PCG's, if not the default."""
     size = "[0.8, 0.5]" if dimension == 2 else f"[0.8, {breadth}, 0.5]"
     text = f"""
 [case]
@@ -162,7 +169,7 @@ end = {end}
 """
     path = tmp_path / f"slosh{dimension}.toml"
     path.write_text(text, encoding="utf-8")
-    case = rsmps.load_case(path)
+    case = rsmps.load_case(path, set={"solver.pcg_tolerance": tolerance})
     return case, create_simulation(case, build_tank(case))
 
 
@@ -181,25 +188,16 @@ def wall_gauge_history(sim, case, x_gauge: float, window: float):  # type: ignor
     return t, eta[:, 0], ok[:, 0]
 
 
-@pytest.mark.parametrize(
-    "dimension, spacing, breadth",
-    [
-        (2, 0.01, 0.0),
-        # 3D at l0 = 0.02 (12 particles over the depth) damps the wave within 4 periods and
-        # reads 4.5 % short; a narrow tank (the first sway mode does not vary across it) at
-        # l0 = 0.01 resolves it, at a cost that puts it in the slow suite.
-        pytest.param(3, 0.01, 0.1, marks=pytest.mark.slow),
-    ],
-)
-def test_free_decay_period_of_the_first_sway_mode(
-    tmp_path: Path, dimension: int, spacing: float, breadth: float
-) -> None:
+def free_decay_period(  # type: ignore[no-untyped-def]
+    tmp_path: Path, dimension: int, spacing: float, breadth: float, tolerance: float | None
+):
+    """The period of the first sway mode's free decay in the seed's tank, and the history."""
     g, length, depth = 9.81, 0.8, 0.25
     w1 = linear_omega(1, length, depth, g)
     period = 2 * np.pi / w1
     settle, excite = 0.5, 2 * period
     end = settle + excite + 0.5 + 5 * period
-    case, sim = sloshing_tank(tmp_path, dimension, spacing, 1e-3, end, breadth)
+    case, sim = sloshing_tank(tmp_path, dimension, spacing, 1e-3, end, breadth, tolerance)
     # After settling, two periods of resonant sway in a sin^2 window, then the tank stands still.
     t = np.arange(0.0, case.time.end + 0.5, 1e-3)
     s = np.clip((t - settle) / excite, 0.0, 1.0)
@@ -219,16 +217,39 @@ def test_free_decay_period_of_the_first_sway_mode(
         misfit.append(np.linalg.lstsq(basis, e, rcond=None)[1].sum())
     best = trial[int(np.argmin(misfit))]
     assert 0.5 * w1 < best < 1.5 * w1, "the best frequency must lie inside the search band"
-    measured = float(2 * np.pi / best)
-    amplitude = float(np.abs(e).max())
+    return float(2 * np.pi / best), period, ts, eta, excite
+
+
+@pytest.mark.parametrize(
+    "dimension, spacing, breadth, tolerances",
+    [
+        # One run's period is a sample of the flow's chaos: in 2D, PCG tolerances of 0.98, 0.99,
+        # 1, 1.01 and 1.02 x 1e-8 read -0.8 to -3.1 % (mean -2.0 %, 10 runs of two builds), so
+        # the test takes the mean of three runs.
+        (2, 0.01, 0.0, (0.98e-8, 1e-8, 1.02e-8)),
+        # 3D at l0 = 0.02 (12 particles over the depth) damps the wave within 4 periods and
+        # reads 4.5 % short; a narrow tank (the first sway mode does not vary across it) at
+        # l0 = 0.01 resolves it, at a cost that puts it in the slow suite.
+        pytest.param(3, 0.01, 0.1, (None,), marks=pytest.mark.slow),
+    ],
+)
+def test_free_decay_period_of_the_first_sway_mode(
+    tmp_path: Path, dimension: int, spacing: float, breadth: float, tolerances: tuple
+) -> None:
+    runs = [free_decay_period(tmp_path, dimension, spacing, breadth, tol) for tol in tolerances]
+    period = runs[0][1]
+    periods = np.array([r[0] for r in runs])
+    measured = float(periods.mean())
     print(
-        f"\n{dimension}D l0 = {spacing}: free-decay period {measured:.4f} s, linear 2 pi/w1 ="
-        f" {period:.4f} s ({measured / period - 1:+.2%}); wave amplitude {amplitude * 1e3:.1f} mm"
+        f"\n{dimension}D l0 = {spacing}: free-decay period {measured:.4f} s (runs "
+        + ", ".join(f"{p:.4f}" for p in periods)
+        + f"), linear 2 pi/w1 = {period:.4f} s ({measured / period - 1:+.2%})"
     )
 
     def draw(ax):  # type: ignore[no-untyped-def]
-        ax.plot(ts, eta)
-        ax.axvline(excite, color="k", lw=0.5)
+        for _, _, ts, eta, _ in runs:
+            ax.plot(ts, eta)
+        ax.axvline(runs[0][4], color="k", lw=0.5)
         ax.set_xlabel("t [s]")
         ax.set_ylabel("elevation near x = +L/2 [m]")
 
