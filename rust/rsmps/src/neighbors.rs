@@ -69,7 +69,7 @@ impl NeighborList {
     /// same positions with `cell_size ≥ radius`. One parallel pass over blocks of consecutive
     /// particles: the candidates of a cell's 3^D neighbourhood are gathered once for all the
     /// particles of that cell that follow each other in storage (particles are kept sorted by
-    /// cell), and tested with a vectorised distance loop and a branch-free compaction. The test
+    /// cell), and tested with a vectorised distance loop and a compaction by hit masks. The test
     /// runs in `f32` on coordinates relative to a point of the cell (offsets below 3 cells, so
     /// rounded to 2e-8 of a cell; the squared distance to about 1e-6 relative) against the
     /// squared radius enlarged by [`F32_MARGIN`]: every pair within `radius` is kept, with at
@@ -166,15 +166,31 @@ fn select<const D: usize>(s: &mut Scratch, xi: &Vector<D>, i: u32, r2max: f32, o
             *r += t * t;
         }
     }
-    let base = out.len();
-    out.resize(base + m, 0);
-    let dst = &mut out[base..];
-    let mut k = 0;
-    for (&j, &r) in s.idx.iter().zip(r2.iter()) {
-        dst[k] = j;
-        k += (r < r2max && j != i) as usize;
+    // Compaction eight candidates at a time: a bit mask of the hits (the comparisons
+    // vectorise), skipped when empty (most groups: about one candidate in six is a neighbour),
+    // else its set bits in order.
+    out.reserve(m);
+    let idx = &s.idx[..m];
+    let mut c = 0;
+    while c + 8 <= m {
+        let mut mask = 0u32;
+        for k in 0..8 {
+            mask |= ((r2[c + k] < r2max) as u32) << k;
+        }
+        while mask != 0 {
+            let j = idx[c + mask.trailing_zeros() as usize];
+            if j != i {
+                out.push(j);
+            }
+            mask &= mask - 1;
+        }
+        c += 8;
     }
-    out.truncate(base + k);
+    for (&j, &r) in idx[c..].iter().zip(&r2[c..]) {
+        if r < r2max && j != i {
+            out.push(j);
+        }
+    }
 }
 
 #[cfg(test)]
