@@ -77,6 +77,10 @@ def test_bench_b1_tiny(tmp_path: Path) -> None:
     assert r["seconds_per_step"] == pytest.approx(r["wall_seconds"] / 3)
     assert r["particle_steps_per_second"] == pytest.approx(expected.total * 3 / r["wall_seconds"])
     assert r["pcg_iterations_per_step"] >= 1
+    ls = r["last_step"]
+    assert 0 < ls["unknowns"] <= expected.fluid + expected.wall
+    # a row holds its diagonal and its unknown neighbours, all of them on the neighbour lists
+    assert ls["unknowns"] < ls["matrix_entries"] <= ls["unknowns"] + ls["neighbor_pairs"]
 
     assert set(r["phases"]) == PHASES
     for name, ph in r["phases"].items():

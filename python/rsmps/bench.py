@@ -277,6 +277,7 @@ def measure(
     if done < 1:
         raise RuntimeError(f"advance_to({target!r}) ran no step (time {sim.time!r})")
     sim.take_probe_samples()  # the buffer a run would drain; not timed
+    last = sim.last_step_stats()
 
     per_step = wall / done
     phase_seconds = {
@@ -324,6 +325,11 @@ def measure(
         "particle_steps_per_second": n * done / wall if wall > 0 else None,
         "wall_seconds_per_simulated_second": wall / (done * case.time.step),
         "pcg_iterations_per_step": pcg / done,
+        "last_step": {
+            "unknowns": int(last["unknowns"]),
+            "matrix_entries": int(last["matrix_entries"]),
+            "neighbor_pairs": int(last["neighbor_pairs"]),
+        },
         "phases": phases,
         "memory": {
             "peak_rss_bytes": peak,
@@ -374,6 +380,7 @@ def format_block(r: dict[str, Any], machine: dict[str, Any]) -> str:
     """The human-readable block of one benchmark."""
     p = r["particles"]
     c = r["case"]
+    ls = r["last_step"]
     m = r["memory"]
     s = r["setup_seconds"]
     load = machine.get("load_average")
@@ -408,6 +415,9 @@ def format_block(r: dict[str, Any], machine: dict[str, Any]) -> str:
         f"  per step     {_seconds(r['seconds_per_step'])}",
         f"  throughput   {r['particle_steps_per_second']:.4g} particle-steps/s",
         f"  PCG          {r['pcg_iterations_per_step']:.2f} iterations per step (mean)",
+        f"  last step    {ls['unknowns']:,} unknowns, {ls['matrix_entries']:,} matrix entries "
+        f"({ls['matrix_entries'] / max(ls['unknowns'], 1):.1f} per row), "
+        f"{ls['neighbor_pairs']:,} neighbour-list entries",
         "  phases       per step       % of step",
     ]
     for name, ph in r["phases"].items():

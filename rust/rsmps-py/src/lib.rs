@@ -476,6 +476,10 @@ fn state_from_dict<const D: usize>(d: &Bound<'_, PyDict>) -> PyResult<State<D>> 
             pcg_iterations: scalar!("last_pcg_iterations", usize),
             pcg_residual: scalar!("last_pcg_residual", f64),
             unknowns: scalar!("last_unknowns", usize),
+            // Sizes of the step's lists and matrix, not kept in checkpoints: the next step
+            // sets them.
+            matrix_entries: 0,
+            neighbor_pairs: 0,
             surface_particles: scalar!("last_surface_particles", usize),
             enclosed_particles: scalar!("last_enclosed_particles", usize),
             courant: scalar!("last_courant", f64),
@@ -740,8 +744,8 @@ impl Simulation {
         with_sim!(&self.inner, s, _D => s.number_density().into_pyarray(py))
     }
 
-    /// What the last step did: PCG iterations and residual, unknowns, surface and enclosed
-    /// particles, Courant number, seconds per phase.
+    /// What the last step did: PCG iterations and residual, unknowns, matrix entries,
+    /// neighbour-list entries, surface and enclosed particles, Courant number, seconds per phase.
     fn last_step_stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         with_sim!(&self.inner, s, _D => {
             let l = s.last_step();
@@ -749,6 +753,8 @@ impl Simulation {
             d.set_item("pcg_iterations", l.pcg_iterations)?;
             d.set_item("pcg_residual", l.pcg_residual)?;
             d.set_item("unknowns", l.unknowns)?;
+            d.set_item("matrix_entries", l.matrix_entries)?;
+            d.set_item("neighbor_pairs", l.neighbor_pairs)?;
             d.set_item("surface_particles", l.surface_particles)?;
             d.set_item("enclosed_particles", l.enclosed_particles)?;
             d.set_item("courant", l.courant)?;

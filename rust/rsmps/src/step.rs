@@ -81,6 +81,10 @@ pub struct StepStats {
     pub pcg_residual: f64,
     /// Unknowns of the pressure equation.
     pub unknowns: usize,
+    /// Stored entries of the pressure matrix.
+    pub matrix_entries: usize,
+    /// Entries of the neighbour lists (pairs counted from both sides; dummies have none).
+    pub neighbor_pairs: usize,
     pub surface_particles: usize,
     /// Unknowns in bodies without a free surface (given the compressible term).
     pub enclosed_particles: usize,
@@ -383,6 +387,8 @@ impl<const D: usize> Simulation<D> {
             pcg_iterations: info.iterations,
             pcg_residual: info.residual,
             unknowns: self.system.n(),
+            matrix_entries: self.system.matrix.nnz(),
+            neighbor_pairs: self.neighbors.total(),
             surface_particles: self.surface.par_iter().filter(|s| **s).count(),
             enclosed_particles: self.system.enclosed,
             courant,
