@@ -18,8 +18,8 @@ struct Block {
     indices: Vec<u32>,
 }
 
-/// Relative margin on the squared radius of the `f32` distance test: far above its rounding
-/// (about 1e-6 relative, see [`NeighborList::build`]), so no pair within the radius is missed.
+/// Relative margin on the squared radius of the `f32` pre-test: far above its rounding (about
+/// 1e-6 relative, see [`NeighborList::build`]), so no pair within the radius is missed.
 const F32_MARGIN: f64 = 1e-4;
 
 /// Per-thread scratch of the search: the candidates of one cell's neighbourhood, coordinates
@@ -39,8 +39,7 @@ thread_local! {
     static SCRATCH: RefCell<Scratch> = RefCell::new(Scratch::default());
 }
 
-/// For each particle, the indices of all other particles closer than `radius`, and possibly a
-/// few up to `radius · (1 + 1e-4)` (every operator tests the distance again, in `f64`).
+/// For each particle, the indices of all other particles closer than `radius`.
 #[derive(Debug, Clone, Default)]
 pub struct NeighborList {
     blocks: Vec<Block>,
@@ -69,11 +68,15 @@ impl NeighborList {
     /// same positions with `cell_size ≥ radius`. One parallel pass over blocks of consecutive
     /// particles: the candidates of a cell's 3^D neighbourhood are gathered once for all the
     /// particles of that cell that follow each other in storage (particles are kept sorted by
-    /// cell), and tested with a vectorised distance loop and a compaction by hit masks. The test
-    /// runs in `f32` on coordinates relative to a point of the cell (offsets below 3 cells, so
-    /// rounded to 2e-8 of a cell; the squared distance to about 1e-6 relative) against the
-    /// squared radius enlarged by [`F32_MARGIN`]: every pair within `radius` is kept, with at
-    /// worst a few just beyond it, which every operator's own distance test drops. Each
+    /// cell), and tested with a vectorised distance loop and a compaction by hit masks. The
+    /// vectorised test runs in `f32` on coordinates relative to a point of the cell (offsets
+    /// below 3 cells, so rounded to 2e-8 of a cell; the squared distance to about 1e-6 relative)
+    /// against the squared radius enlarged by [`F32_MARGIN`], so that it passes every pair
+    /// within `radius`; the candidates it passes (about one in six) are then decided by the
+    /// exact `f64` test. The lists are exactly those of an `f64` test: an `f32` decision would
+    /// depend on the rounding of coordinates relative to a particle of the cell, which differs
+    /// between a flow and its mirror image (the seed's mirror cases parted by 15 % of a peak
+    /// with it). Each
     /// block writes only its own rows, in the order of [`CellGrid::for_each_near`], so the result
     /// does not depend on the thread count. Rows where `skip[i]` is true are left empty (dummy
     /// particles need no list). No allocation once the buffers have grown to their size.
@@ -90,7 +93,8 @@ impl NeighborList {
         );
         let n = positions.len();
         assert_eq!(grid.cell_of().len(), n, "grid built for other particles");
-        let r2max = (radius * radius * (1.0 + F32_MARGIN)) as f32;
+        let r2max = radius * radius;
+        let pre = (r2max * (1.0 + F32_MARGIN)) as f32;
         self.radius = radius;
         let nb = n.div_ceil(BLOCK);
         if self.blocks.len() != nb {
@@ -110,7 +114,7 @@ impl NeighborList {
                         if c != s.cell {
                             gather(grid, positions, c, &positions[i], s);
                         }
-                        select(s, &positions[i], i as u32, r2max, &mut blk.indices);
+                        select(s, positions, i, pre, r2max, &mut blk.indices);
                     }
                     blk.offsets.push(blk.indices.len() as u32);
                 }
@@ -146,13 +150,22 @@ fn gather<const D: usize>(
     s.r2.resize(m, 0.0);
 }
 
-/// Appends to `out` the candidates `j ≠ i` with `|x_j − x_i|² < r2max` (in `f32`, relative to
-/// the scratch's origin), in candidate order.
+/// Appends to `out` the candidates `j ≠ i` with `|x_j − x_i|² < r2max`, the squared distance
+/// summed axis by axis in order (exactly as `norm_squared`), in candidate order; `pre` is the
+/// enlarged `f32` radius of the vectorised pre-test.
 #[inline]
-fn select<const D: usize>(s: &mut Scratch, xi: &Vector<D>, i: u32, r2max: f32, out: &mut Vec<u32>) {
+fn select<const D: usize>(
+    s: &mut Scratch,
+    positions: &[Vector<D>],
+    i: usize,
+    pre: f32,
+    r2max: f64,
+    out: &mut Vec<u32>,
+) {
     let m = s.idx.len();
     let r2 = &mut s.r2[..m];
     let x0 = &s.coords[..m];
+    let xi = &positions[i];
     let xi0 = (xi[0] - s.origin[0]) as f32;
     for (r, &x) in r2.iter_mut().zip(x0) {
         let t = x - xi0;
@@ -166,20 +179,29 @@ fn select<const D: usize>(s: &mut Scratch, xi: &Vector<D>, i: u32, r2max: f32, o
             *r += t * t;
         }
     }
-    // Compaction eight candidates at a time: a bit mask of the hits (the comparisons
-    // vectorise), skipped when empty (most groups: about one candidate in six is a neighbour),
-    // else its set bits in order.
+    // Compaction eight candidates at a time: a bit mask of the pre-test's hits (the
+    // comparisons vectorise), skipped when empty (most groups: about one candidate in six is a
+    // neighbour), else each hit decided exactly, in order.
     out.reserve(m);
     let idx = &s.idx[..m];
+    let exact = |j: u32| {
+        let xj = &positions[j as usize];
+        let mut r = 0.0;
+        for d in 0..D {
+            let t = xj[d] - xi[d];
+            r += t * t;
+        }
+        r < r2max && j as usize != i
+    };
     let mut c = 0;
     while c + 8 <= m {
         let mut mask = 0u32;
         for k in 0..8 {
-            mask |= ((r2[c + k] < r2max) as u32) << k;
+            mask |= ((r2[c + k] < pre) as u32) << k;
         }
         while mask != 0 {
             let j = idx[c + mask.trailing_zeros() as usize];
-            if j != i {
+            if exact(j) {
                 out.push(j);
             }
             mask &= mask - 1;
@@ -187,7 +209,7 @@ fn select<const D: usize>(s: &mut Scratch, xi: &Vector<D>, i: u32, r2max: f32, o
         c += 8;
     }
     for (&j, &r) in idx[c..].iter().zip(&r2[c..]) {
-        if r < r2max && j != i {
+        if r < pre && exact(j) {
             out.push(j);
         }
     }
@@ -220,8 +242,8 @@ mod tests {
         v
     }
 
-    /// The lists hold every brute-force neighbour once, for radii just below and just above the
-    /// cell size (pairs at re·(1 ± 1e-9)), and no pair beyond the `f32` test's margin.
+    /// The grid finds exactly the brute-force neighbours, for radii just below and just above
+    /// the list radius (pairs at re·(1 ± 1e-9) land on the right side).
     #[test]
     fn grid_matches_brute_force() {
         let l0 = 0.01;
@@ -239,20 +261,12 @@ mod tests {
             let mut nl = NeighborList::default();
             nl.build(&grid, &pos, radius, |_| false);
             for i in 0..pos.len() {
-                let got: Vec<u32> = nl.of(i).to_vec();
-                let dist = |j: u32| (pos[j as usize] - pos[i]).norm();
-                // every pair within the radius, each once ...
-                let within = (0..pos.len() as u32).filter(|&j| j as usize != i && dist(j) < radius);
-                for j in within {
-                    assert_eq!(
-                        got.iter().filter(|&&k| k == j).count(),
-                        1,
-                        "{i}-{j}, {radius}"
-                    );
-                }
-                // ... and nothing beyond the f32 test's margin, nor the particle itself
-                let slack = radius * (1.0 + 2.0 * F32_MARGIN).sqrt();
-                assert!(got.iter().all(|&j| j as usize != i && dist(j) < slack));
+                let mut got: Vec<u32> = nl.of(i).to_vec();
+                got.sort();
+                let want: Vec<u32> = (0..pos.len() as u32)
+                    .filter(|&j| j as usize != i && (pos[j as usize] - pos[i]).norm() < radius)
+                    .collect();
+                assert_eq!(got, want, "particle {i}, radius {radius}");
             }
         }
     }
