@@ -60,7 +60,7 @@ impl<V: Entry> CsrMatrix<V> {
 
     /// Number of rows.
     pub fn n(&self) -> usize {
-        self.row_ptr.len().saturating_sub(1)
+        self.view().n()
     }
 
     pub fn nnz(&self) -> usize {
@@ -75,8 +75,7 @@ impl<V: Entry> CsrMatrix<V> {
     /// The entries of row `i`.
     #[inline(always)]
     pub fn row(&self, i: usize) -> (&[u32], &[V]) {
-        let r = self.row_ptr[i]..self.row_ptr[i + 1];
-        (&self.col[r.clone()], &self.val[r])
+        self.view().row(i)
     }
 
     /// `y = A x` (see [`Csr::mul`]).
