@@ -1,6 +1,7 @@
 //! Developer benchmark of the core alone: the seed tank (0.8 × 0.35 × 0.5 m, closed, 50 % fill)
 //! at spacing `L0` for `STEPS` steps, printing time per phase.
-//! `cargo run --release --example tank_bench -- 0.01 50 multigrid`
+//! `cargo run --release --example tank_bench -- 0.01 50 multigrid` (`TANK_BENCH_JITTER=0.1`: the fluid
+//! moved off its lattice by up to ±0.1 l0 per axis, a disordered state like a developed flow)
 
 use rsmps::{Kind, Params, PreconditionerKind, Simulation, Vector};
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -48,7 +49,23 @@ fn main() {
     );
     let depth = 0.25;
     let origin = Vector::<3>::new(-0.4, -0.175, 0.0);
-    let (pos, kind) = common::closed_box(l0, [nx, ny, nz], origin, |x| x[2] < depth - 1e-9);
+    let (mut pos, kind) = common::closed_box(l0, [nx, ny, nz], origin, |x| x[2] < depth - 1e-9);
+    // TANK_BENCH_JITTER=f moves every fluid particle off its lattice node by up to ±f·l0 per
+    // axis (a fixed pseudo-random sequence): a disordered fluid, as in a developed flow, whose
+    // neighbourhoods and matrix rows no longer all have the same shape.
+    let jitter: f64 = std::env::var("TANK_BENCH_JITTER").map_or(0.0, |v| v.parse().unwrap());
+    let mut seed = 0x9e3779b97f4a7c15u64;
+    for (x, k) in pos.iter_mut().zip(&kind) {
+        if *k == Kind::Fluid && jitter > 0.0 {
+            for d in 0..3 {
+                seed = seed
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                let u = (seed >> 11) as f64 / (1u64 << 53) as f64;
+                x[d] += (2.0 * u - 1.0) * jitter * l0;
+            }
+        }
+    }
     let n = pos.len();
     let fluid = kind.iter().filter(|k| **k == Kind::Fluid).count();
     let lo = Vector::<3>::new(-0.4 - 3.0 * l0, -0.175 - 3.0 * l0, -3.0 * l0);
