@@ -12,6 +12,8 @@ minimum model's numerical damping weakens the wave (cases/spheric_test10_2d.toml
 case's "difference" gradient (the test's run, 8 s, at 866494b): 3.18 kPa at 2.395 s (+20 ms);
 the later impacts 14.8, 14.5, 15.1 kPa at 4.034, 5.634, 7.235 s against 3.89, 2.66, 7.15 kPa at
 4.067, 5.672, 7.303 s (raw samples; 4.9, 4.0, 3.2 kPa averaged over 5 ms), 32-68 ms early.
+With the multigrid in f32 storage (5dfb6fb): 3.33 kPa at 2.403 s (+28 ms); later raw peaks 22.7,
+34.1, 23.1 kPa at 4.034, 5.631, 7.272 s: the later impacts are spikes of the chaos, not figures.
 """
 
 from __future__ import annotations
