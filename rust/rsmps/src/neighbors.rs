@@ -33,6 +33,8 @@ struct Scratch {
     idx: Vec<u32>,
     coords: Vec<f32>,
     r2: Vec<f32>,
+    /// Positions in `idx` of the pre-test's hits.
+    hits: Vec<u32>,
 }
 
 thread_local! {
@@ -68,7 +70,7 @@ impl NeighborList {
     /// same positions with `cell_size ≥ radius`. One parallel pass over blocks of consecutive
     /// particles: the candidates of a cell's 3^D neighbourhood are gathered once for all the
     /// particles of that cell that follow each other in storage (particles are kept sorted by
-    /// cell), and tested with a vectorised distance loop and a compaction by hit masks. The
+    /// cell), and tested with a vectorised distance loop and a branch-free compaction. The
     /// vectorised test runs in `f32` on coordinates relative to a point of the cell (offsets
     /// below 3 cells, so rounded to 2e-8 of a cell; the squared distance to about 1e-6 relative)
     /// against the squared radius enlarged by [`F32_MARGIN`], so that it passes every pair
@@ -179,37 +181,28 @@ fn select<const D: usize>(
             *r += t * t;
         }
     }
-    // Compaction eight candidates at a time: a bit mask of the pre-test's hits (the
-    // comparisons vectorise), skipped when empty (most groups: about one candidate in six is a
-    // neighbour), else each hit decided exactly, in order.
-    out.reserve(m);
-    let idx = &s.idx[..m];
-    let exact = |j: u32| {
+    // The pre-test's hits compacted without branches (a store per candidate, the count
+    // advanced by the test), then each hit decided exactly (almost always a neighbour: a
+    // predictable branch). A branch per hit pattern would mispredict on a disordered fluid,
+    // whose neighbourhoods differ from particle to particle.
+    if s.hits.len() < m {
+        s.hits.resize(m, 0);
+    }
+    let mut h = 0;
+    for (k, &r) in r2.iter().enumerate() {
+        s.hits[h] = k as u32;
+        h += (r < pre) as usize;
+    }
+    out.reserve(h);
+    for &k in &s.hits[..h] {
+        let j = s.idx[k as usize];
         let xj = &positions[j as usize];
         let mut r = 0.0;
         for d in 0..D {
             let t = xj[d] - xi[d];
             r += t * t;
         }
-        r < r2max && j as usize != i
-    };
-    let mut c = 0;
-    while c + 8 <= m {
-        let mut mask = 0u32;
-        for k in 0..8 {
-            mask |= ((r2[c + k] < pre) as u32) << k;
-        }
-        while mask != 0 {
-            let j = idx[c + mask.trailing_zeros() as usize];
-            if exact(j) {
-                out.push(j);
-            }
-            mask &= mask - 1;
-        }
-        c += 8;
-    }
-    for (&j, &r) in idx[c..].iter().zip(&r2[c..]) {
-        if r < pre && exact(j) {
+        if r < r2max && j as usize != i {
             out.push(j);
         }
     }
