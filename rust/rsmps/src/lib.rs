@@ -30,6 +30,8 @@ pub mod pressure;
 pub mod probes;
 pub mod simulation;
 pub mod step;
+#[cfg(test)]
+mod test_rng;
 pub mod wall_guard;
 
 pub use checkpoint::State;

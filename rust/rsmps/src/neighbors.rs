@@ -214,13 +214,8 @@ mod tests {
 
     fn jittered_lattice(n: usize, l0: f64) -> Vec<Vector<3>> {
         let mut v = Vec::new();
-        let mut s = 12345u64;
-        let mut rnd = || {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            ((s >> 11) as f64 / (1u64 << 53) as f64) - 0.5
-        };
+        let mut uniform = crate::test_rng::uniform(12345);
+        let mut rnd = || uniform() - 0.5;
         for i in 0..n {
             for j in 0..n {
                 for k in 0..n {

@@ -245,13 +245,7 @@ mod tests {
     /// islands and loops in every direction of the row order), as the matrix structure, and
     /// `seeds` random rows marked as touching the surface.
     fn random_system(n: usize, radius: f64, seeds: usize, seed: u64) -> PressureSystem<3> {
-        let mut s = seed;
-        let mut rnd = move || {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (s >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rnd = crate::test_rng::uniform(seed);
         let pts: Vec<[f64; 3]> = (0..n).map(|_| [rnd(), rnd(), rnd()]).collect();
         let mut sys = PressureSystem::<3>::default();
         sys.matrix.row_ptr.push(0);

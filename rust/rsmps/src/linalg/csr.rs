@@ -243,13 +243,7 @@ pub(crate) mod tests {
     /// A random sparse symmetric diagonally dominant matrix (SPD) as dense rows, its entries
     /// exact in `f32` (so that dense oracles see either stored matrix).
     pub fn random_spd(n: usize, seed: u64) -> Vec<Vec<f64>> {
-        let mut s = seed;
-        let mut rnd = move || {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (s >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rnd = crate::test_rng::uniform(seed);
         let mut a = vec![vec![0.0; n]; n];
         for i in 0..n {
             for j in 0..i {

@@ -1,0 +1,12 @@
+//! Test support: a fixed pseudo-random sequence (64-bit LCG), the same on every platform.
+
+/// Uniform numbers in `[0, 1)` from the 64-bit linear congruential generator seeded with `seed`.
+pub(crate) fn uniform(seed: u64) -> impl FnMut() -> f64 {
+    let mut s = seed;
+    move || {
+        s = s
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (s >> 11) as f64 / (1u64 << 53) as f64
+    }
+}
