@@ -40,7 +40,7 @@ from typing import Any
 
 from rsmps._version import __version__
 from rsmps.case import load_case
-from rsmps.checkpoint import check_case, read_checkpoint
+from rsmps.checkpoint import check_case, read_checkpoint, restore
 from rsmps.errors import RsmpsError
 from rsmps.geometry import build_tank
 from rsmps.run import create_simulation
@@ -247,19 +247,16 @@ def measure(
 
     t0 = time.perf_counter()
     case = load_case(path, **bench.overrides)
+    ckpt = None
+    if start is not None:
+        ckpt = read_checkpoint(start)
+        check_case(case, ckpt)
     t1 = time.perf_counter()
     particles = build_tank(case)
     t2 = time.perf_counter()
     sim = create_simulation(case, particles, threads=threads)
-    start_time = 0.0
-    if start is not None:
-        ckpt = read_checkpoint(start)
-        check_case(case, ckpt)
-        try:
-            sim.restore(ckpt.core)
-        except ValueError as e:
-            raise RsmpsError(f"{ckpt.path} does not fit {path}: {e}") from e
-        start_time = ckpt.time
+    if ckpt is not None:
+        restore(sim, case, ckpt)
     t3 = time.perf_counter()
     counts = particles.counts()
     n = counts.total
@@ -309,7 +306,10 @@ def measure(
             "preconditioner": case.solver.preconditioner,
             "pcg_tolerance": case.solver.pcg_tolerance,
         },
-        "start": {"checkpoint": str(start) if start else None, "time_s": start_time},
+        "start": {
+            "checkpoint": str(start) if start else None,
+            "time_s": ckpt.time if ckpt else 0.0,
+        },
         "threads": int(after.get("threads", 0)) or None,
         "particles": {
             "total": n,

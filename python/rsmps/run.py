@@ -27,7 +27,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rsmps.case import Case, load_case
-from rsmps.checkpoint import Checkpoint, check_case, read_checkpoint, write_checkpoint
+from rsmps.checkpoint import (
+    Checkpoint,
+    check_case,
+    read_checkpoint,
+    restore,
+    write_checkpoint,
+)
 from rsmps.errors import CaseError, RsmpsError, RunInterrupted, SolverError
 from rsmps.geometry import Particles, build_tank
 from rsmps.output import ResultsWriter
@@ -219,10 +225,7 @@ def run(
         check_case(case, ckpt)
     sim = create_simulation(case, build_tank(case), threads=threads)
     if ckpt is not None:
-        try:
-            sim.restore(ckpt.core)
-        except ValueError as e:
-            raise CaseError(f"{ckpt.path} does not fit {case.path}: {e}") from e
+        restore(sim, case, ckpt)
     return _Loop(case, out_dir, sim, ckpt, progress, verbose, snapshot_after, threads).run()
 
 

@@ -42,7 +42,8 @@ pub struct Simulation<const D: usize> {
     pub(crate) kind: Vec<Kind>,
     pub(crate) pressure: Vec<f64>,
     pub(crate) number_density: Vec<f64>,
-    /// Velocity divergence of u* at the unknowns, 1/s (the PPE's source), step scratch.
+    /// Velocity divergence of u* at fluid and wall particles, 1/s (the PPE's source), step
+    /// scratch.
     pub(crate) divergence: Vec<f64>,
     pub(crate) surface: Vec<bool>,
     /// For each dummy particle the wall particle whose pressure it carries (`u32::MAX` for
