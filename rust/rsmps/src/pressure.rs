@@ -13,6 +13,7 @@
 //! compressibility `β` of the parameters. Their number is reported in the step statistics.
 
 use crate::kernel::weight;
+use crate::linalg::csr::{pad_row, padded_len};
 use crate::linalg::CsrMatrix;
 use crate::operators::{with_pressure, Particles};
 use crate::parallel::{prefix_sum, DisjointSlice};
@@ -56,6 +57,8 @@ pub struct PressureSystem<const D: usize> {
     pub coords: Vec<[i32; D]>,
     /// Rows of enclosed bodies in the last assembly.
     pub enclosed: usize,
+    /// Entries of the last assembly without the padding (the matrix stores its rows padded).
+    pub entries: usize,
     counts: Vec<u32>,
     /// Rows connected to a surface particle.
     grounded: Vec<bool>,
@@ -98,7 +101,8 @@ impl<const D: usize> PressureSystem<D> {
         }
         let rows = self.unknowns.len();
         let (row_of, unknowns) = (&self.row_of, &self.unknowns);
-        // Pass 1: entries per row, and whether the row touches a surface particle.
+        // Pass 1: entries per row (stored padded, see `csr::ROW_MULTIPLE`), and whether the row
+        // touches a surface particle.
         self.counts.resize(rows, 0);
         self.grounded.resize(rows, false);
         self.rhs.resize(rows, 0.0);
@@ -118,6 +122,10 @@ impl<const D: usize> PressureSystem<D> {
                 *count = c;
                 *grounded = g;
             });
+        self.entries = self.counts.par_iter().map(|&c| c as usize).sum();
+        self.counts
+            .par_iter_mut()
+            .for_each(|c| *c = padded_len(*c as usize) as u32);
         prefix_sum(&self.counts, &mut self.matrix.row_ptr);
         let nnz = self.matrix.row_ptr[rows];
         self.matrix.col.resize(nnz, 0);
@@ -130,7 +138,8 @@ impl<const D: usize> PressureSystem<D> {
         let c = k.laplacian;
         let src_div = (1.0 - k.gamma) * k.density / k.time_step;
         let src_n = k.gamma * k.density / (k.time_step * k.time_step);
-        // Pass 2: entries (diagonal first), right-hand side, warm start, lattice coordinates.
+        // Pass 2: entries (diagonal first, then the padding), right-hand side, warm start,
+        // lattice coordinates.
         self.rhs
             .par_iter_mut()
             .zip(self.x.par_iter_mut())
@@ -158,6 +167,7 @@ impl<const D: usize> PressureSystem<D> {
                     }
                 });
                 ov[0] = diag;
+                pad_row(oc, ov, e);
                 let source = src_div * divergence[i] - src_n * (number_density[i] - k.n0) / k.n0;
                 *rhs = -source;
                 *x = previous[i];

@@ -81,7 +81,7 @@ pub struct StepStats {
     pub pcg_residual: f64,
     /// Unknowns of the pressure equation.
     pub unknowns: usize,
-    /// Stored entries of the pressure matrix.
+    /// Entries of the pressure matrix, without the padding of its rows (see `csr::ROW_MULTIPLE`).
     pub matrix_entries: usize,
     /// Entries of the neighbour lists (pairs counted from both sides; dummies have none).
     pub neighbor_pairs: usize,
@@ -387,7 +387,7 @@ impl<const D: usize> Simulation<D> {
             pcg_iterations: info.iterations,
             pcg_residual: info.residual,
             unknowns: self.system.n(),
-            matrix_entries: self.system.matrix.nnz(),
+            matrix_entries: self.system.entries,
             neighbor_pairs: self.neighbors.total(),
             surface_particles: self.surface.par_iter().filter(|s| **s).count(),
             enclosed_particles: self.system.enclosed,

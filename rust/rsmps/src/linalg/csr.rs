@@ -1,5 +1,6 @@
 //! Compressed sparse rows, with values stored in `f64` or `f32`.
 
+use super::chunk_sums;
 use crate::parallel::CHUNK;
 use rayon::prelude::*;
 
@@ -15,12 +16,20 @@ use rayon::prelude::*;
 pub trait Entry: Copy + Default + Send + Sync + Into<f64> + 'static {
     /// The nearest stored value.
     fn from_f64(v: f64) -> Self;
+
+    /// The four partial sums of a row's whole chunks (see [`chunk_sums`]).
+    fn chunk_sums(c: &[u32], v: &[Self], x: &[f64]) -> [f64; 4];
 }
 
 impl Entry for f64 {
     #[inline(always)]
     fn from_f64(v: f64) -> Self {
         v
+    }
+
+    #[inline(always)]
+    fn chunk_sums(c: &[u32], v: &[Self], x: &[f64]) -> [f64; 4] {
+        chunk_sums::of_f64(c, v, x)
     }
 }
 
@@ -29,6 +38,36 @@ impl Entry for f32 {
     fn from_f64(v: f64) -> Self {
         v as f32
     }
+
+    #[inline(always)]
+    fn chunk_sums(c: &[u32], v: &[Self], x: &[f64]) -> [f64; 4] {
+        chunk_sums::of_f32(c, v, x)
+    }
+}
+
+/// Rows of the solver's matrices (the pressure matrix and the multigrid's coarse levels) are
+/// stored padded to a multiple of this many entries, with explicit zeros: [`Csr::row_dot`]
+/// sums a row in chunks of 4 and then its remainder, and in a disordered particle arrangement
+/// the row lengths, and so the remainder's trip count, vary from row to row, a mispredicted
+/// branch or two per row. Padded, every row is whole chunks (the remainder loop never runs):
+/// on the B2 tank with its fluid jittered by 0.2 l0 the solve takes 20 % less (92 → 74 ms per
+/// step, median of 5) for 4 % more bytes, the same at rest (+7 % bytes). Any CSR matrix still
+/// works; padding only makes it faster.
+pub const ROW_MULTIPLE: usize = 4;
+
+/// The stored length of a row of `len` entries.
+#[inline(always)]
+pub fn padded_len(len: usize) -> usize {
+    len.next_multiple_of(ROW_MULTIPLE)
+}
+
+/// Fills the padding `cols[len..]`, `vals[len..]` of a row whose first `len` entries are set
+/// (`len ≥ 1`): zeros in the last entry's column, a value already in the cache.
+#[inline(always)]
+pub fn pad_row<V: Entry>(cols: &mut [u32], vals: &mut [V], len: usize) {
+    let last = cols[len - 1];
+    cols[len..].fill(last);
+    vals[len..].fill(V::default());
 }
 
 /// A borrowed matrix in compressed rows: row `i` holds `col[row_ptr[i]..row_ptr[i+1]]`, its
@@ -132,16 +171,10 @@ impl<'a, V: Entry> Csr<'a, V> {
     #[inline(always)]
     fn row_dot(&self, i: usize, x: &[f64]) -> f64 {
         let (c, v) = self.row(i);
-        let mut s = [0.0f64; 4];
-        let mut cc = c.chunks_exact(4);
-        let mut vc = v.chunks_exact(4);
-        for (c4, v4) in (&mut cc).zip(&mut vc) {
-            for k in 0..4 {
-                s[k] += v4[k].into() * x[c4[k] as usize];
-            }
-        }
+        let s = V::chunk_sums(c, v, x);
         let mut t = (s[0] + s[1]) + (s[2] + s[3]);
-        for (&j, &a) in cc.remainder().iter().zip(vc.remainder()) {
+        let whole = c.len() / 4 * 4;
+        for (&j, &a) in c[whole..].iter().zip(&v[whole..]) {
             t += a.into() * x[j as usize];
         }
         t
@@ -275,5 +308,36 @@ pub(crate) mod tests {
         let mut d = Vec::new();
         m.diagonal(&mut d);
         assert!((0..300).all(|i| d[i] == a[i][i]));
+    }
+
+    /// The same matrix with its rows padded by [`pad_row`]: the product still matches the dense
+    /// one, and every row is whole chunks.
+    #[test]
+    fn padded_rows_give_the_same_product() {
+        let a = random_spd(300, 11);
+        let m = CsrMatrix::<f64>::from_dense(&a);
+        let mut p = CsrMatrix::<f64> {
+            row_ptr: vec![0],
+            ..Default::default()
+        };
+        for i in 0..m.n() {
+            let (c, v) = m.row(i);
+            let first = p.col.len();
+            p.col.extend_from_slice(c);
+            p.val.extend_from_slice(v);
+            p.col.resize(first + padded_len(c.len()), 0);
+            p.val.resize(first + padded_len(c.len()), 0.0);
+            pad_row(&mut p.col[first..], &mut p.val[first..], c.len());
+            p.row_ptr.push(p.col.len());
+        }
+        assert!(p.nnz() > m.nnz());
+        let x: Vec<f64> = (0..300).map(|i| (i as f64 * 0.7).cos()).collect();
+        let mut y = vec![0.0; 300];
+        p.mul(&x, &mut y);
+        for i in 0..300 {
+            assert_eq!(p.row(i).0.len() % ROW_MULTIPLE, 0);
+            let want: f64 = (0..300).map(|j| a[i][j] * x[j]).sum();
+            assert!((y[i] - want).abs() < 1e-12 * want.abs().max(1.0));
+        }
     }
 }

@@ -1,5 +1,6 @@
 //! Sparse linear algebra for the pressure Poisson equation.
 
+pub mod chunk_sums;
 pub mod csr;
 pub mod dense;
 pub mod multigrid;

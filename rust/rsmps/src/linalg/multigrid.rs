@@ -14,7 +14,7 @@
 //! the coarsest level. Every loop is a
 //! gather, so the result does not depend on the thread count.
 
-use super::csr::{Csr, CsrMatrix, Entry};
+use super::csr::{pad_row, padded_len, Csr, CsrMatrix, Entry};
 use super::dense::Cholesky;
 use super::pcg::Preconditioner;
 use rayon::prelude::*;
@@ -355,6 +355,7 @@ fn window_keys<const D: usize>(fine: &mut Level<D>, coarse: &[[i32; D]], r: i64)
 
 /// Coarse matrix `Pᵀ A P`: row `I` sums the fine rows of its members, columns merged by
 /// aggregate through a window indexed by the coordinate offset (in `[-r, r]^D` node spacings).
+/// Rows are stored padded (see [`super::csr::ROW_MULTIPLE`]).
 /// One pass over blocks of coarse rows into per-block buffers (kept between calls), then the
 /// blocks are copied into the CSR arrays: no allocation once warm, and the same entries in the
 /// same order for any thread count.
@@ -423,13 +424,18 @@ fn galerkin<V: Entry, const D: usize>(
                 blk.val.clear();
                 for ci in b * GALERKIN_BLOCK..((b + 1) * GALERKIN_BLOCK).min(nc) {
                     sum_row(w, ci);
-                    blk.len.push(w.touched.len() as u32);
+                    let (len, stored) = (w.touched.len(), padded_len(w.touched.len()));
+                    blk.len.push(stored as u32);
+                    let first = blk.col.len();
                     for &s in &w.touched {
                         blk.col.push(w.col[s]);
                         blk.val.push(Stored::from_f64(w.val[s]));
                         w.val[s] = 0.0;
                         w.col[s] = u32::MAX;
                     }
+                    blk.col.resize(first + stored, 0);
+                    blk.val.resize(first + stored, 0.0);
+                    pad_row(&mut blk.col[first..], &mut blk.val[first..], len);
                     w.touched.clear();
                 }
             });
@@ -597,6 +603,57 @@ mod tests {
             }
         }
         (m, coords)
+    }
+
+    /// Every coarse matrix is `Pᵀ A P` of the level above (checked densely, in the `f32` of
+    /// its storage), its rows padded to whole chunks with zeros.
+    #[test]
+    fn coarse_matrices_are_the_galerkin_products_with_padded_rows() {
+        let (a, coords) = poisson(16);
+        let mut mg = Multigrid::<3>::new(MultigridParams::default());
+        mg.setup(&a, &coords, 1.0);
+        assert!(mg.n_levels >= 3, "{}", mg.n_levels);
+        let dense = |m: Csr<f64>| {
+            let mut d = vec![vec![0.0; m.n()]; m.n()];
+            for (i, row) in d.iter_mut().enumerate() {
+                let (c, v) = m.row(i);
+                c.iter().zip(v).for_each(|(&j, &x)| row[j as usize] += x);
+            }
+            d
+        };
+        let mut fine = dense(a.view());
+        for k in 1..mg.n_levels {
+            let (lvl, agg) = (&mg.levels[k], &mg.levels[k - 1].agg);
+            let mut want = vec![vec![0.0; lvl.a.n()]; lvl.a.n()];
+            for (i, row) in fine.iter().enumerate() {
+                for (j, &x) in row.iter().enumerate() {
+                    want[agg[i] as usize][agg[j] as usize] += x;
+                }
+            }
+            let val: Vec<f64> = lvl.a.val.iter().map(|&v| v as f64).collect();
+            let got = dense(Csr {
+                row_ptr: &lvl.a.row_ptr,
+                col: &lvl.a.col,
+                val: &val,
+            });
+            for (w, g) in want.iter().flatten().zip(got.iter().flatten()) {
+                assert!(
+                    (w - g).abs() <= 1e-6 * w.abs(),
+                    "level {k}: {g} against {w}"
+                );
+            }
+            for i in 0..lvl.a.n() {
+                let (c, v) = lvl.a.row(i);
+                assert_eq!(
+                    c.len() % crate::linalg::csr::ROW_MULTIPLE,
+                    0,
+                    "level {k} row {i}"
+                );
+                let real = c.windows(2).take_while(|p| p[0] < p[1]).count() + 1;
+                assert!(v[real..].iter().all(|&x| x == 0.0), "level {k} row {i}");
+            }
+            fine = got;
+        }
     }
 
     #[test]
