@@ -1,6 +1,6 @@
 //! Compressed sparse rows, with values stored in `f64` or `f32`.
 
-use super::chunk_sums;
+use super::chunk_sums::{self, Lanes};
 use crate::parallel::CHUNK;
 use rayon::prelude::*;
 
@@ -13,23 +13,15 @@ use rayon::prelude::*;
 /// B1/B2/B3 within 1.5 periods, against 0.13/0.15/0.00 % in `f64`. The multigrid
 /// preconditioner stores its copies in `f32` (see [`crate::linalg::multigrid`]): there the
 /// rounding changes the path of the iteration, not the system it converges to.
-pub trait Entry: Copy + Default + Send + Sync + Into<f64> + 'static {
+pub trait Entry: Copy + Default + Send + Sync + Into<f64> + Lanes + 'static {
     /// The nearest stored value.
     fn from_f64(v: f64) -> Self;
-
-    /// The four partial sums of a row's whole chunks (see [`chunk_sums`]).
-    fn chunk_sums(c: &[u32], v: &[Self], x: &[f64]) -> [f64; 4];
 }
 
 impl Entry for f64 {
     #[inline(always)]
     fn from_f64(v: f64) -> Self {
         v
-    }
-
-    #[inline(always)]
-    fn chunk_sums(c: &[u32], v: &[Self], x: &[f64]) -> [f64; 4] {
-        chunk_sums::of_f64(c, v, x)
     }
 }
 
@@ -38,21 +30,16 @@ impl Entry for f32 {
     fn from_f64(v: f64) -> Self {
         v as f32
     }
-
-    #[inline(always)]
-    fn chunk_sums(c: &[u32], v: &[Self], x: &[f64]) -> [f64; 4] {
-        chunk_sums::of_f32(c, v, x)
-    }
 }
 
 /// Rows of the solver's matrices (the pressure matrix and the multigrid's coarse levels) are
-/// stored padded to a multiple of this many entries, with explicit zeros: [`Csr::row_dot`]
-/// sums a row in chunks of 4 and then its remainder, and in a disordered particle arrangement
-/// the row lengths, and so the remainder's trip count, vary from row to row, a mispredicted
-/// branch or two per row. Padded, every row is whole chunks (the remainder loop never runs):
-/// on the B2 tank with its fluid jittered by 0.2 l0 the solve takes 20 % less (92 → 74 ms per
-/// step, median of 5) for 4 % more bytes, the same at rest (+7 % bytes). Any CSR matrix still
-/// works; padding only makes it faster.
+/// stored padded to a multiple of this many entries, with explicit zeros: a product sums a row
+/// in chunks of 4 and then its remainder ([`chunk_sums::each_row`]), and in a disordered
+/// particle arrangement the row lengths, and so the remainder's trip count, vary from row to
+/// row, a mispredicted branch or two per row. Padded, every row is whole chunks (the remainder
+/// loop never runs): on the B2 tank with its fluid jittered by 0.2 l0 the solve takes 20 % less
+/// (92 → 74 ms per step, median of 5) for 4 % more bytes, the same at rest (+7 % bytes). Any CSR
+/// matrix still works; padding only makes it faster.
 pub const ROW_MULTIPLE: usize = 4;
 
 /// The stored length of a row of `len` entries.
@@ -165,19 +152,11 @@ impl<'a, V: Entry> Csr<'a, V> {
         (&self.col[r.clone()], &self.val[r])
     }
 
-    /// `Σ_j a_ij x_j` of row `i` in f64: four partial sums over the entries `k mod 4` (so that
-    /// the additions of a row overlap instead of waiting on each other), combined as
-    /// `(s0 + s1) + (s2 + s3)`, then the remainder. A fixed order: deterministic.
+    /// Calls `f(i, Σ_j a_ij x_j)` for the rows `rows` in order (see [`chunk_sums::each_row`]:
+    /// a fixed summation order, deterministic, the same with or without AVX2).
     #[inline(always)]
-    fn row_dot(&self, i: usize, x: &[f64]) -> f64 {
-        let (c, v) = self.row(i);
-        let s = V::chunk_sums(c, v, x);
-        let mut t = (s[0] + s[1]) + (s[2] + s[3]);
-        let whole = c.len() / 4 * 4;
-        for (&j, &a) in c[whole..].iter().zip(&v[whole..]) {
-            t += a.into() * x[j as usize];
-        }
-        t
+    fn each_row(&self, rows: std::ops::Range<usize>, x: &[f64], f: impl FnMut(usize, f64)) {
+        chunk_sums::each_row(self.row_ptr, self.col, self.val, rows, x, f)
     }
 
     /// Calls `f(first_row, y_chunk)` for [`CHUNK`]-row pieces of `y` in parallel.
@@ -193,9 +172,7 @@ impl<'a, V: Entry> Csr<'a, V> {
     pub fn mul(&self, x: &[f64], y: &mut [f64]) {
         assert_eq!(x.len(), self.n(), "mul: x length");
         self.for_row_chunks(y, |o, yc| {
-            for (k, yi) in yc.iter_mut().enumerate() {
-                *yi = self.row_dot(o + k, x);
-            }
+            self.each_row(o..o + yc.len(), x, |i, t| yc[i - o] = t);
         });
     }
 
@@ -209,10 +186,10 @@ impl<'a, V: Entry> Csr<'a, V> {
             .map(|(c, yc)| {
                 let o = c * CHUNK;
                 let mut s = 0.0;
-                for (k, yi) in yc.iter_mut().enumerate() {
-                    *yi = self.row_dot(o + k, x);
-                    s += x[o + k] * *yi;
-                }
+                self.each_row(o..o + yc.len(), x, |i, t| {
+                    yc[i - o] = t;
+                    s += x[i] * t;
+                });
                 s
             })
             .collect_into_vec(partials);
@@ -226,9 +203,7 @@ impl<'a, V: Entry> Csr<'a, V> {
             "residual: lengths"
         );
         self.for_row_chunks(r, |o, rc| {
-            for (k, ri) in rc.iter_mut().enumerate() {
-                *ri = b[o + k] - self.row_dot(o + k, x);
-            }
+            self.each_row(o..o + rc.len(), x, |i, t| rc[i - o] = b[i] - t);
         });
     }
 
@@ -248,10 +223,9 @@ impl<'a, V: Entry> Csr<'a, V> {
             "jacobi_sweep: lengths"
         );
         self.for_row_chunks(out, |o, oc| {
-            for (k, yi) in oc.iter_mut().enumerate() {
-                let i = o + k;
-                *yi = x[i] + omega * inv_diag[i] * (b[i] - self.row_dot(i, x));
-            }
+            self.each_row(o..o + oc.len(), x, |i, t| {
+                oc[i - o] = x[i] + omega * inv_diag[i] * (b[i] - t);
+            });
         });
     }
 
