@@ -15,6 +15,7 @@ pub mod bandwidth;
 pub mod checkpoint;
 pub mod collision;
 pub mod config;
+pub mod cpu;
 pub mod error;
 pub mod free_surface;
 pub mod grid;

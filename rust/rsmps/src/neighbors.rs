@@ -149,7 +149,117 @@ fn gather<const D: usize>(
             s.coords[d * m + k] = (x[d] - s.origin[d]) as f32;
         }
     }
-    s.r2.resize(m, 0.0);
+}
+
+/// The `f32` pre-test of the `m` candidates (coordinates axis by axis in `coords`) against the
+/// point `xi` of the same frame: the positions `k` of those with squared distance below `pre`,
+/// in order, into `hits[..h]`; returns `h`. The squared distance is summed axis by axis into
+/// `r2` (scratch), then the hits are compacted without branches (a store per candidate, the
+/// count advanced by the test): a branch per hit pattern would mispredict on a disordered
+/// fluid, whose neighbourhoods differ from particle to particle.
+#[inline(always)]
+fn pre_test<const D: usize>(
+    coords: &[f32],
+    m: usize,
+    xi: &[f32; 3],
+    pre: f32,
+    r2: &mut Vec<f32>,
+    hits: &mut [u32],
+) -> usize {
+    r2.resize(m, 0.0);
+    let r2 = &mut r2[..m];
+    for (r, &x) in r2.iter_mut().zip(&coords[..m]) {
+        let t = x - xi[0];
+        *r = t * t;
+    }
+    for d in 1..D {
+        for (r, &x) in r2.iter_mut().zip(&coords[d * m..(d + 1) * m]) {
+            let t = x - xi[d];
+            *r += t * t;
+        }
+    }
+    let mut h = 0;
+    for (k, &r) in r2.iter().enumerate() {
+        hits[h] = k as u32;
+        h += (r < pre) as usize;
+    }
+    h
+}
+
+/// `PACK[mask]`: the positions of the set bits of an 8-bit mask, in order (then zeros), the
+/// permutation that packs an AVX2 pre-test's hits to the left.
+#[cfg(target_arch = "x86_64")]
+static PACK: [[u32; 8]; 256] = {
+    let mut t = [[0u32; 8]; 256];
+    let mut mask = 0;
+    while mask < 256 {
+        let (mut n, mut b) = (0, 0);
+        while b < 8 {
+            if (mask >> b) & 1 == 1 {
+                t[mask][n] = b as u32;
+                n += 1;
+            }
+            b += 1;
+        }
+        mask += 1;
+    }
+    t
+};
+
+/// [`pre_test`] eight candidates at a time: the same `f32` operations lane by lane (so the same
+/// hits), the hits of each eight packed by [`PACK`] and stored at once.
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn pre_test_avx2<const D: usize>(
+    coords: &[f32],
+    m: usize,
+    xi: &[f32; 3],
+    pre: f32,
+    hits: &mut [u32],
+) -> usize {
+    use std::arch::x86_64::*;
+    assert!(
+        coords.len() >= D * m && hits.len() >= m,
+        "pre-test: scratch lengths"
+    );
+    let whole = m / 8 * 8;
+    let limit = _mm256_set1_ps(pre);
+    let mut h = 0;
+    let mut k = 0;
+    while k < whole {
+        // SAFETY: k + 8 ≤ whole ≤ m, so every load reads inside coords[d·m..(d+1)·m]; the store
+        // writes hits[h..h + 8] with h ≤ k (at most one hit per candidate before k), inside
+        // hits[..m].
+        unsafe {
+            let p = coords.as_ptr().add(k);
+            let t = _mm256_sub_ps(_mm256_loadu_ps(p), _mm256_set1_ps(xi[0]));
+            let mut r = _mm256_mul_ps(t, t);
+            for d in 1..D {
+                let t = _mm256_sub_ps(_mm256_loadu_ps(p.add(d * m)), _mm256_set1_ps(xi[d]));
+                r = _mm256_add_ps(r, _mm256_mul_ps(t, t));
+            }
+            let mask = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_LT_OQ>(r, limit)) as usize;
+            let at = _mm256_loadu_si256(PACK[mask].as_ptr() as *const __m256i);
+            let ks = _mm256_add_epi32(at, _mm256_set1_epi32(k as i32));
+            _mm256_storeu_si256(hits.as_mut_ptr().add(h) as *mut __m256i, ks);
+            h += mask.count_ones() as usize;
+        }
+        k += 8;
+    }
+    for k in whole..m {
+        let t = coords[k] - xi[0];
+        let mut r = t * t;
+        for d in 1..D {
+            let t = coords[d * m + k] - xi[d];
+            r += t * t;
+        }
+        hits[h] = k as u32;
+        h += (r < pre) as usize;
+    }
+    h
 }
 
 /// Appends to `out` the candidates `j ≠ i` with `|x_j − x_i|² < r2max`, the squared distance
@@ -165,34 +275,23 @@ fn select<const D: usize>(
     out: &mut Vec<u32>,
 ) {
     let m = s.idx.len();
-    let r2 = &mut s.r2[..m];
-    let x0 = &s.coords[..m];
-    let xi = &positions[i];
-    let xi0 = (xi[0] - s.origin[0]) as f32;
-    for (r, &x) in r2.iter_mut().zip(x0) {
-        let t = x - xi0;
-        *r = t * t;
+    let mut xr = [0.0f32; 3];
+    for d in 0..D {
+        xr[d] = (positions[i][d] - s.origin[d]) as f32;
     }
-    for d in 1..D {
-        let xd = &s.coords[d * m..(d + 1) * m];
-        let xid = (xi[d] - s.origin[d]) as f32;
-        for (r, &x) in r2.iter_mut().zip(xd) {
-            let t = x - xid;
-            *r += t * t;
-        }
-    }
-    // The pre-test's hits compacted without branches (a store per candidate, the count
-    // advanced by the test), then each hit decided exactly (almost always a neighbour: a
-    // predictable branch). A branch per hit pattern would mispredict on a disordered fluid,
-    // whose neighbourhoods differ from particle to particle.
     if s.hits.len() < m {
         s.hits.resize(m, 0);
     }
-    let mut h = 0;
-    for (k, &r) in r2.iter().enumerate() {
-        s.hits[h] = k as u32;
-        h += (r < pre) as usize;
-    }
+    #[cfg(target_arch = "x86_64")]
+    let h = if crate::cpu::has_avx2() {
+        // SAFETY: the CPU has AVX2 (checked).
+        unsafe { pre_test_avx2::<D>(&s.coords, m, &xr, pre, &mut s.hits) }
+    } else {
+        pre_test::<D>(&s.coords, m, &xr, pre, &mut s.r2, &mut s.hits)
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let h = pre_test::<D>(&s.coords, m, &xr, pre, &mut s.r2, &mut s.hits);
+    let xi = &positions[i];
     out.reserve(h);
     for &k in &s.hits[..h] {
         let j = s.idx[k as usize];
@@ -256,6 +355,40 @@ mod tests {
                     .collect();
                 assert_eq!(got, want, "particle {i}, radius {radius}");
             }
+        }
+    }
+
+    /// The dispatched pre-test (AVX2 on this CPU if it has it) finds the same hits as the
+    /// scalar one, in 2D and 3D, for candidate counts with and without a tail, NaNs and exact
+    /// ties on the radius included.
+    #[test]
+    fn pre_test_hits_are_those_of_the_scalar_loop() {
+        fn check<const D: usize>(m: usize, seed: u64) {
+            let mut rnd = crate::test_rng::uniform(seed);
+            let mut coords: Vec<f32> = (0..D * m).map(|_| (2.0 * rnd() - 1.0) as f32).collect();
+            if m > 5 {
+                coords[3] = f32::NAN;
+                coords[5] = 0.5; // on the radius along axis 0 (other axes set below)
+                for d in 1..D {
+                    coords[d * m + 5] = 0.0;
+                }
+            }
+            let xi = [0.0f32; 3];
+            let pre = 0.25f32;
+            let (mut scalar, mut r2) = (vec![0u32; m], Vec::new());
+            let h0 = pre_test::<D>(&coords, m, &xi, pre, &mut r2, &mut scalar);
+            assert!(m < 100 || (h0 > 0 && h0 < m), "{m}: {h0} hits");
+            #[cfg(target_arch = "x86_64")]
+            if crate::cpu::has_avx2() {
+                let mut v = vec![0u32; m];
+                // SAFETY: the CPU has AVX2.
+                let h1 = unsafe { pre_test_avx2::<D>(&coords, m, &xi, pre, &mut v) };
+                assert_eq!(&v[..h1], &scalar[..h0], "D = {D}, m = {m}");
+            }
+        }
+        for (m, seed) in [(0, 1), (7, 2), (8, 3), (250, 4), (251, 5), (1000, 6)] {
+            check::<2>(m, seed);
+            check::<3>(m, seed);
         }
     }
 

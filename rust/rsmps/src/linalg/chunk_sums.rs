@@ -1,5 +1,5 @@
 //! The inner loop of every sparse product, `Σ_j a_ij x_j` row by row, in scalar code or with
-//! AVX2 where the CPU has it (detected at run time; the wheels stay baseline x86-64).
+//! AVX2 where the CPU has it (see [`crate::cpu`]).
 //!
 //! The AVX2 loop is the scalar one four lanes wide: lane `k` is the partial sum over the
 //! entries `k mod 4`, each step a gather of four `x`, a product and a sum, rounded as the scalar
@@ -26,7 +26,7 @@ pub fn each_row<V: Lanes>(
     f: impl FnMut(usize, f64),
 ) {
     #[cfg(target_arch = "x86_64")]
-    if has_avx2() {
+    if crate::cpu::has_avx2() {
         // SAFETY: the CPU has AVX2 (checked above).
         return unsafe { V::each_row_avx2(row_ptr, col, val, rows, x, f) };
     }
@@ -60,22 +60,6 @@ pub fn each_row_scalar<V: Copy + Into<f64>>(
         }
         f(i, t);
     }
-}
-
-/// Whether this CPU runs the AVX2 loops (detected once; `RSMPS_NO_AVX2` set turns them off, to
-/// compare).
-#[inline(always)]
-pub fn has_avx2() -> bool {
-    #[cfg(target_arch = "x86_64")]
-    {
-        use std::sync::OnceLock;
-        static AVX2: OnceLock<bool> = OnceLock::new();
-        *AVX2.get_or_init(|| {
-            std::is_x86_feature_detected!("avx2") && std::env::var_os("RSMPS_NO_AVX2").is_none()
-        })
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    false
 }
 
 /// A stored value type with an AVX2 row loop.
