@@ -79,100 +79,82 @@ pub trait Lanes: Copy + Into<f64> {
     );
 }
 
-/// The AVX2 row loops: per row, the four partial sums as four lanes, each step a gather of four
-/// `x`, a product and a sum, rounded as the scalar `s[k] += v·x` (no fused multiply-add). Columns
-/// are clamped to `x.len() − 1` before the gather, so no lane reads outside `x`; a column that
-/// was beyond it panics after the rows, as the scalar loop's bounds check would.
-#[cfg(target_arch = "x86_64")]
-macro_rules! avx2_rows {
-    ($name:ident, $v:ty, $p:ident => $load:expr) => {
-        #[target_feature(enable = "avx2")]
-        unsafe fn $name(
-            row_ptr: &[usize],
-            col: &[u32],
-            val: &[$v],
-            rows: Range<usize>,
-            x: &[f64],
-            mut f: impl FnMut(usize, f64),
-        ) {
-            use std::arch::x86_64::*;
-            assert!(
-                !x.is_empty() && x.len() <= i32::MAX as usize,
-                "row product: length of x"
-            );
-            let last = _mm_set1_epi32((x.len() - 1) as i32);
-            let mut beyond = _mm_setzero_si128();
-            for i in rows {
-                let r = row_ptr[i]..row_ptr[i + 1];
-                let (c, v) = (&col[r.clone()], &val[r]);
-                let whole = c.len().min(v.len()) / 4 * 4;
-                let mut s = _mm256_setzero_pd();
-                let mut k = 0;
-                while k < whole {
-                    // SAFETY: k + 4 ≤ whole ≤ the lengths of c and v; every gathered index is
-                    // at most x.len() − 1.
-                    unsafe {
-                        let j = _mm_loadu_si128(c.as_ptr().add(k) as *const __m128i);
-                        let jc = _mm_min_epu32(j, last);
-                        beyond = _mm_or_si128(beyond, _mm_xor_si128(j, jc));
-                        let xs = _mm256_i32gather_pd::<8>(x.as_ptr(), jc);
-                        let $p = v.as_ptr().add(k);
-                        s = _mm256_add_pd(s, _mm256_mul_pd($load, xs));
+/// `impl Lanes` for a value type whose four values at `$p` load as `f64` by `$load`: the AVX2
+/// row loop, per row the four partial sums as four lanes, each step a gather of four `x`, a
+/// product and a sum, rounded as the scalar `s[k] += v·x` (no fused multiply-add). Columns are
+/// clamped to `x.len() − 1` before the gather, so no lane reads outside `x`; a column that was
+/// beyond it panics after the rows, as the scalar loop's bounds check would.
+macro_rules! lanes {
+    ($v:ty, $p:ident => $load:expr) => {
+        impl Lanes for $v {
+            #[cfg(target_arch = "x86_64")]
+            unsafe fn each_row_avx2(
+                row_ptr: &[usize],
+                col: &[u32],
+                val: &[Self],
+                rows: Range<usize>,
+                x: &[f64],
+                f: impl FnMut(usize, f64),
+            ) {
+                #[target_feature(enable = "avx2")]
+                unsafe fn avx2(
+                    row_ptr: &[usize],
+                    col: &[u32],
+                    val: &[$v],
+                    rows: Range<usize>,
+                    x: &[f64],
+                    mut f: impl FnMut(usize, f64),
+                ) {
+                    use std::arch::x86_64::*;
+                    assert!(
+                        !x.is_empty() && x.len() <= i32::MAX as usize,
+                        "row product: length of x"
+                    );
+                    let last = _mm_set1_epi32((x.len() - 1) as i32);
+                    let mut beyond = _mm_setzero_si128();
+                    for i in rows {
+                        let r = row_ptr[i]..row_ptr[i + 1];
+                        let (c, v) = (&col[r.clone()], &val[r]);
+                        let whole = c.len().min(v.len()) / 4 * 4;
+                        let mut s = _mm256_setzero_pd();
+                        let mut k = 0;
+                        while k < whole {
+                            // SAFETY: k + 4 ≤ whole ≤ the lengths of c and v; every gathered index is
+                            // at most x.len() − 1.
+                            unsafe {
+                                let j = _mm_loadu_si128(c.as_ptr().add(k) as *const __m128i);
+                                let jc = _mm_min_epu32(j, last);
+                                beyond = _mm_or_si128(beyond, _mm_xor_si128(j, jc));
+                                let xs = _mm256_i32gather_pd::<8>(x.as_ptr(), jc);
+                                let $p = v.as_ptr().add(k);
+                                s = _mm256_add_pd(s, _mm256_mul_pd($load, xs));
+                            }
+                            k += 4;
+                        }
+                        let mut q = [0.0f64; 4];
+                        // SAFETY: q holds four f64.
+                        unsafe { _mm256_storeu_pd(q.as_mut_ptr(), s) };
+                        let mut t = (q[0] + q[1]) + (q[2] + q[3]);
+                        for (&j, &a) in c[whole..].iter().zip(&v[whole..]) {
+                            t += f64::from(a) * x[j as usize];
+                        }
+                        f(i, t);
                     }
-                    k += 4;
+                    assert!(
+                        _mm_testz_si128(beyond, beyond) == 1,
+                        "row product: a column index beyond x (length {})",
+                        x.len()
+                    );
                 }
-                let mut q = [0.0f64; 4];
-                // SAFETY: q holds four f64.
-                unsafe { _mm256_storeu_pd(q.as_mut_ptr(), s) };
-                let mut t = (q[0] + q[1]) + (q[2] + q[3]);
-                for (&j, &a) in c[whole..].iter().zip(&v[whole..]) {
-                    t += f64::from(a) * x[j as usize];
-                }
-                f(i, t);
+                // SAFETY: the caller's contract: the CPU has AVX2.
+                unsafe { avx2(row_ptr, col, val, rows, x, f) }
             }
-            assert!(
-                _mm_testz_si128(beyond, beyond) == 1,
-                "row product: a column index beyond x (length {})",
-                x.len()
-            );
         }
     };
 }
 
-#[cfg(target_arch = "x86_64")]
-avx2_rows!(rows_f64, f64, p => _mm256_loadu_pd(p));
-#[cfg(target_arch = "x86_64")]
-avx2_rows!(rows_f32, f32, p => _mm256_cvtps_pd(_mm_loadu_ps(p)));
-
-impl Lanes for f64 {
-    #[cfg(target_arch = "x86_64")]
-    unsafe fn each_row_avx2(
-        row_ptr: &[usize],
-        col: &[u32],
-        val: &[Self],
-        rows: Range<usize>,
-        x: &[f64],
-        f: impl FnMut(usize, f64),
-    ) {
-        // SAFETY: passed on to the caller.
-        unsafe { rows_f64(row_ptr, col, val, rows, x, f) }
-    }
-}
-
-impl Lanes for f32 {
-    #[cfg(target_arch = "x86_64")]
-    unsafe fn each_row_avx2(
-        row_ptr: &[usize],
-        col: &[u32],
-        val: &[Self],
-        rows: Range<usize>,
-        x: &[f64],
-        f: impl FnMut(usize, f64),
-    ) {
-        // SAFETY: passed on to the caller.
-        unsafe { rows_f32(row_ptr, col, val, rows, x, f) }
-    }
-}
+lanes!(f64, p => _mm256_loadu_pd(p));
+lanes!(f32, p => _mm256_cvtps_pd(_mm_loadu_ps(p)));
 
 #[cfg(test)]
 mod tests {
