@@ -56,6 +56,7 @@ def test_bench_b1_tiny(tmp_path: Path) -> None:
     machine = doc["machine"]
     assert machine["cpu_model"]
     assert machine["logical_cpus"] >= 1 and machine["usable_cpus"] >= 1
+    assert machine["vector_loops"] in ("avx2", "scalar")
     assert len(doc["benchmarks"]) == 1
 
     r = doc["benchmarks"][0]

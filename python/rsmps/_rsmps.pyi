@@ -6,7 +6,7 @@ from typing import Any, Self, final
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["Simulation", "SolverError", "__version__", "stream_triad"]
+__all__ = ["Simulation", "SolverError", "__version__", "stream_triad", "vector_loops"]
 __version__: str
 
 class SolverError(RuntimeError):
@@ -80,3 +80,4 @@ class Simulation:
 def stream_triad(
     elements: int, repeats: int = 10, threads: int | None = None
 ) -> tuple[float, float]: ...
+def vector_loops() -> str: ...

@@ -8,10 +8,10 @@ Benchmarks (default: B1 B2):
 
 For each benchmark the particles and the `Simulation` are built (timed apart, as set-up), a few
 warm-up steps are run and not counted, then the measured steps are run with one `advance_to`.
-Reported per benchmark: machine, threads, case, particles by kind, steps, wall seconds, seconds
-per step, particle-steps per second, mean PCG iterations per step, time by phase (from the
-core's cumulative `stats()["seconds"]`; "other" is wall time outside the core's timed phases:
-the end-of-step checks and the bindings), peak memory and set-up time.
+Reported per benchmark: machine (and its vector loops), threads, case, particles by kind, steps,
+wall seconds, seconds per step, particle-steps per second, mean PCG iterations per step, time by
+phase (from the core's cumulative `stats()["seconds"]`; "other" is wall time outside the core's
+timed phases: the end-of-step checks and the bindings), peak memory and set-up time.
 
 Peak memory is the process's peak resident set (`getrusage` `ru_maxrss`), so every benchmark
 runs in a fresh subprocess (`python -m rsmps.bench --one B2 ...`); the top-level command only
@@ -137,7 +137,9 @@ def _usable_cpus() -> int:
 
 
 def machine_info() -> dict[str, Any]:
-    """CPU model, core counts, memory and load average, now."""
+    """CPU model, core counts, memory, load average now, and the vector loops the solver runs."""
+    from rsmps._rsmps import vector_loops
+
     try:
         load: list[float] | None = [round(x, 2) for x in os.getloadavg()]
     except OSError:
@@ -149,6 +151,7 @@ def machine_info() -> dict[str, Any]:
         "memory_bytes": _memory_total_bytes(),
         "load_average": load,
         "platform": platform.platform(),
+        "vector_loops": vector_loops(),
     }
 
 
@@ -392,7 +395,8 @@ def format_block(r: dict[str, Any], machine: dict[str, Any]) -> str:
         f"== {r['benchmark']}: {r['description']}",
         f"   ({NOTE})",
         f"  machine      {machine['cpu_model']}, {machine['logical_cpus']} logical CPUs "
-        f"({machine['usable_cpus']} usable){mem_text}{load_text}",
+        f"({machine['usable_cpus']} usable){mem_text}{load_text}; "
+        f"{machine.get('vector_loops', '?')} vector loops",
         f"  threads      {r['threads']}",
         f"  case         {_display_path(c['file'])}"
         + (f" with {override}" if override else "")

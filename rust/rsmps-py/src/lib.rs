@@ -813,10 +813,23 @@ fn stream_triad(
     Ok((r.bytes, r.seconds))
 }
 
+/// The vector loops this CPU runs for the row products and the neighbour search: `"avx2"`
+/// (chosen at run time, bitwise the scalar loops; the environment variable `RSMPS_NO_AVX2` set
+/// turns it off) or `"scalar"`.
+#[pyfunction]
+fn vector_loops() -> &'static str {
+    if rsmps::cpu::has_avx2() {
+        "avx2"
+    } else {
+        "scalar"
+    }
+}
+
 #[pymodule]
 fn _rsmps(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Simulation>()?;
     m.add_function(wrap_pyfunction!(stream_triad, m)?)?;
+    m.add_function(wrap_pyfunction!(vector_loops, m)?)?;
     m.add("SolverError", m.py().get_type::<SolverError>())?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
