@@ -106,12 +106,13 @@ impl<const D: usize> PressureSystem<D> {
         self.counts.resize(rows, 0);
         self.grounded.resize(rows, false);
         self.rhs.resize(rows, 0.0);
-        self.counts
+        self.entries = self
+            .counts
             .par_iter_mut()
             .zip(self.grounded.par_iter_mut())
             .enumerate()
-            .for_each(|(r, (count, grounded))| {
-                let (mut c, mut g) = (1u32, false);
+            .map(|(r, (count, grounded))| {
+                let (mut c, mut g) = (1usize, false);
                 p.for_each_within(unknowns[r] as usize, k.re, with_pressure, |j, _, _| {
                     if row_of[j] == u32::MAX {
                         g = true;
@@ -119,13 +120,11 @@ impl<const D: usize> PressureSystem<D> {
                         c += 1;
                     }
                 });
-                *count = c;
+                *count = padded_len(c) as u32;
                 *grounded = g;
-            });
-        self.entries = self.counts.par_iter().map(|&c| c as usize).sum();
-        self.counts
-            .par_iter_mut()
-            .for_each(|c| *c = padded_len(*c as usize) as u32);
+                c
+            })
+            .sum();
         prefix_sum(&self.counts, &mut self.matrix.row_ptr);
         let nnz = self.matrix.row_ptr[rows];
         self.matrix.col.resize(nnz, 0);

@@ -553,10 +553,11 @@ impl<const D: usize> Simulation<D> {
         if sys.n() == 0 {
             return 0.0;
         }
-        let m: &mut dyn crate::linalg::Preconditioner = match self.params.preconditioner {
-            PreconditionerKind::Jacobi => &mut self.jacobi,
-            PreconditionerKind::Multigrid => &mut self.multigrid,
-        };
+        let m = chosen(
+            self.params.preconditioner,
+            &mut self.jacobi,
+            &mut self.multigrid,
+        );
         let mut z = vec![0.0; sys.n()];
         crate::bandwidth::best(repeats, || m.apply(&sys.matrix, &sys.rhs, &mut z))
     }
@@ -576,11 +577,25 @@ impl<const D: usize> Simulation<D> {
         &mut self,
     ) -> Result<crate::linalg::PcgInfo, crate::linalg::PcgError> {
         let sys = &mut self.system;
-        let m: &mut dyn crate::linalg::Preconditioner = match self.params.preconditioner {
-            PreconditionerKind::Jacobi => &mut self.jacobi,
-            PreconditionerKind::Multigrid => &mut self.multigrid,
-        };
+        let m = chosen(
+            self.params.preconditioner,
+            &mut self.jacobi,
+            &mut self.multigrid,
+        );
         self.pcg
             .solve(&sys.matrix, &sys.rhs, &mut sys.x, m, self.params.pcg)
+    }
+}
+
+/// The preconditioner `kind` names, of the two the simulation keeps (borrowed apart from the
+/// rest of it, so that the system can be borrowed beside).
+fn chosen<'a, const D: usize>(
+    kind: PreconditionerKind,
+    jacobi: &'a mut Jacobi,
+    multigrid: &'a mut Multigrid<D>,
+) -> &'a mut dyn crate::linalg::Preconditioner {
+    match kind {
+        PreconditionerKind::Jacobi => jacobi,
+        PreconditionerKind::Multigrid => multigrid,
     }
 }
