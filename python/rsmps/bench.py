@@ -396,7 +396,7 @@ def format_block(r: dict[str, Any], machine: dict[str, Any]) -> str:
         f"   ({NOTE})",
         f"  machine      {machine['cpu_model']}, {machine['logical_cpus']} logical CPUs "
         f"({machine['usable_cpus']} usable){mem_text}{load_text}; "
-        f"{machine.get('vector_loops', '?')} vector loops",
+        f"{machine['vector_loops']} vector loops",
         f"  threads      {r['threads']}",
         f"  case         {_display_path(c['file'])}"
         + (f" with {override}" if override else "")
