@@ -32,6 +32,27 @@ pub fn dot(a: &[f64], b: &[f64], partials: &mut Vec<f64>) -> f64 {
     })
 }
 
+/// `(a · b, a · c)` in one pass, each deterministic as [`dot`] (bitwise what it gives).
+pub fn dot2(a: &[f64], b: &[f64], c: &[f64], partials: &mut Vec<(f64, f64)>) -> (f64, f64) {
+    assert!(
+        a.len() == b.len() && a.len() == c.len(),
+        "dot2: length mismatch"
+    );
+    (0..a.len().div_ceil(CHUNK))
+        .into_par_iter()
+        .map(|k| {
+            let r = k * CHUNK..((k + 1) * CHUNK).min(a.len());
+            let (a, b, c) = (&a[r.clone()], &b[r.clone()], &c[r]);
+            let ab: f64 = a.iter().zip(b).map(|(x, y)| x * y).sum();
+            let ac: f64 = a.iter().zip(c).map(|(x, y)| x * y).sum();
+            (ab, ac)
+        })
+        .collect_into_vec(partials);
+    partials
+        .iter()
+        .fold((0.0, 0.0), |(s, t), &(x, y)| (s + x, t + y))
+}
+
 /// A mutable slice that parallel tasks write through at provably disjoint ranges.
 pub struct DisjointSlice<'a, T> {
     ptr: *mut T,
@@ -99,5 +120,10 @@ mod tests {
         assert_eq!(d1.to_bits(), d3.to_bits());
         let exact: f64 = a.iter().zip(&b).map(|(x, y)| x * y).sum();
         assert!((d1 - exact).abs() < 1e-9 * exact.abs().max(1.0));
+        let c: Vec<f64> = (0..100_003).map(|i| (i as f64 * 0.05).sin()).collect();
+        let mut q = Vec::new();
+        let (ab, ac) = three.install(|| dot2(&a, &b, &c, &mut q));
+        assert_eq!(ab.to_bits(), d1.to_bits());
+        assert_eq!(ac.to_bits(), one.install(|| dot(&a, &c, &mut p)).to_bits());
     }
 }

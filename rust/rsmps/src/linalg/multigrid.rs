@@ -9,14 +9,16 @@
 //! differences at the PCG tolerance that the flow then amplified). About `2^D` particles per
 //! aggregate on an undisturbed lattice. Interpolation is piecewise constant, so the Galerkin
 //! coarse matrix `Pᵀ A P` is the sum of the fine entries between two aggregates and stays
-//! symmetric positive definite. One application is a V-cycle with damped-Jacobi smoothing
-//! (symmetric, as CG needs), an over-corrected coarse correction and a dense Cholesky solve on
-//! the coarsest level. Every loop is a
-//! gather, so the result does not depend on the thread count.
+//! symmetric positive definite. One application is a cycle with damped-Jacobi smoothing, an
+//! over-corrected coarse correction and a dense Cholesky solve on the coarsest level: a V-cycle
+//! down to level 1, a K-cycle below (each level solved by two flexible-CG steps preconditioned by
+//! its own cycle, [`MultigridParams::krylov_from`]). Every loop is a gather and every dot product
+//! a chunked reduction, so the result does not depend on the thread count.
 
 use super::csr::{pad_row, padded_len, Csr, CsrMatrix, Entry};
 use super::dense::Cholesky;
 use super::pcg::Preconditioner;
+use crate::parallel::dot;
 use rayon::prelude::*;
 
 /// Sizes below which a level is solved directly.
@@ -37,6 +39,14 @@ pub struct MultigridParams {
     /// coarse correction's eigenvalues lie in `[1 − α, 1)`). On the B2 tank 1.5 takes the PCG
     /// from 21.9 to 16.6 iterations per step.
     pub coarse_scale: f64,
+    /// First level solved by the K-cycle ([`Cycle::krylov`]) instead of the V-cycle's single
+    /// recursion: every level from this one down to the coarsest (exclusive). The preconditioner
+    /// is then no longer a fixed linear operator, which the flexible PCG allows for. From level 1
+    /// it costs most (a second visit of the largest coarse level): on the B2 tank with a
+    /// disordered fluid (one thread), 22.1 PCG iterations per step with the V-cycle, 17.9 from
+    /// level 2 (the coarse part of an application 0.49 → 0.57 ms), 15.8 from level 1 (0.49 →
+    /// 1.34 ms), 22.0 from level 3. `usize::MAX`: the plain V-cycle.
+    pub krylov_from: usize,
 }
 
 impl Default for MultigridParams {
@@ -45,6 +55,7 @@ impl Default for MultigridParams {
             sweeps: 1,
             omega: 0.9,
             coarse_scale: 1.5,
+            krylov_from: 2,
         }
     }
 }
@@ -78,6 +89,11 @@ struct Level<const D: usize> {
     b: Vec<f64>,
     x: Vec<f64>,
     r: Vec<f64>,
+    /// The K-cycle's vectors (coarse levels): first correction, its product, second residual.
+    c1: Vec<f64>,
+    v1: Vec<f64>,
+    r2: Vec<f64>,
+    partials: Vec<f64>,
 }
 
 /// The hierarchy and its workspaces, rebuilt by [`Multigrid::setup`] each step.
@@ -164,7 +180,14 @@ impl<const D: usize> Multigrid<D> {
             let nc = coarse.coords.len();
             coarse.a.diagonal(&mut coarse.inv_diag);
             invert(&mut coarse.inv_diag);
-            for v in [&mut coarse.b, &mut coarse.x, &mut coarse.r] {
+            for v in [
+                &mut coarse.b,
+                &mut coarse.x,
+                &mut coarse.r,
+                &mut coarse.c1,
+                &mut coarse.v1,
+                &mut coarse.r2,
+            ] {
                 v.resize(nc, 0.0);
             }
             k += 1;
@@ -467,93 +490,166 @@ fn galerkin<V: Entry, const D: usize>(
 
 impl<const D: usize> Preconditioner for Multigrid<D> {
     fn apply(&mut self, a: &CsrMatrix, r: &[f64], z: &mut [f64]) {
+        let cycle = Cycle {
+            params: self.params,
+            fine: fine_view(a, &self.fine_val),
+            coarse: &self.coarse,
+            coarse_ok: self.coarse_ok,
+        };
+        cycle.solve(&mut self.levels[..self.n_levels], 0, Some((r, z)));
+    }
+}
+
+/// What every level of one preconditioner application reads.
+struct Cycle<'a> {
+    params: MultigridParams,
+    /// Level 0's matrix: the caller's structure with the [`Stored`] values.
+    fine: Csr<'a, Stored>,
+    coarse: &'a Cholesky,
+    coarse_ok: bool,
+}
+
+impl Cycle<'_> {
+    /// Approximately solves level `k`'s system (`levels[0]`; the rest of `levels` are the
+    /// coarser ones) into its `x`: smooth from zero, restrict the residual, solve the next level
+    /// (by [`Cycle::krylov`] from `krylov_from` on, else by this cycle), prolong the
+    /// over-corrected coarse correction, smooth. Level 0 reads its right-hand side from `fine`
+    /// and writes its result there (`(r, z)`); the others keep theirs in `b` and `x`.
+    fn solve<const D: usize>(
+        &self,
+        levels: &mut [Level<D>],
+        k: usize,
+        fine: Option<(&[f64], &mut [f64])>,
+    ) {
         let MultigridParams {
             sweeps,
             omega,
             coarse_scale,
+            krylov_from,
         } = self.params;
-        let last = self.n_levels - 1;
-        // Down: smooth from zero, restrict the residual (level 0's right-hand side is `r`).
-        for k in 0..last {
-            let (head, tail) = self.levels.split_at_mut(k + 1);
-            let lvl = &mut head[k];
-            let m = if k == 0 {
-                fine_view(a, &self.fine_val)
-            } else {
-                lvl.a.view()
-            };
-            let b: &[f64] = if k == 0 { r } else { &lvl.b };
-            smooth_from_zero(m, &lvl.inv_diag, b, &mut lvl.x, &mut lvl.r, sweeps, omega);
-            m.residual(b, &lvl.x, &mut lvl.r);
-            let (start, members, res) = (&lvl.start, &lvl.members, &lvl.r);
-            tail[0]
-                .b
-                .par_iter_mut()
-                .enumerate()
-                .with_min_len(PIECE / 8)
-                .for_each(|(ci, b)| {
-                    *b = members[start[ci]..start[ci + 1]]
-                        .iter()
-                        .map(|&i| res[i as usize])
-                        .sum();
-                });
-        }
-        // Coarsest.
-        {
-            let lvl = &mut self.levels[last];
-            let m = if last == 0 {
-                fine_view(a, &self.fine_val)
-            } else {
-                lvl.a.view()
-            };
-            let b: &[f64] = if last == 0 { r } else { &lvl.b };
+        let (lvl, coarser) = levels.split_first_mut().expect("a level to solve");
+        let Level {
+            a,
+            inv_diag,
+            b,
+            x,
+            r,
+            agg,
+            start,
+            members,
+            ..
+        } = lvl;
+        let (m, b, mut out) = match fine {
+            Some((rhs, z)) => (self.fine, rhs, Some(z)),
+            None => (a.view(), &b[..], None),
+        };
+        if coarser.is_empty() {
             if self.coarse_ok {
-                lvl.x.copy_from_slice(b);
-                self.coarse.solve(&mut lvl.x);
+                x.copy_from_slice(b);
+                self.coarse.solve(x);
             } else {
-                smooth_from_zero(
-                    m,
-                    &lvl.inv_diag,
-                    b,
-                    &mut lvl.x,
-                    &mut lvl.r,
-                    4 * sweeps,
-                    omega,
-                );
+                smooth_from_zero(m, inv_diag, b, x, r, 4 * sweeps, omega);
             }
-            if last == 0 {
-                z.copy_from_slice(&lvl.x);
-                return;
+            if let Some(z) = out {
+                z.copy_from_slice(x);
             }
+            return;
         }
-        // Up: prolong the over-corrected coarse correction, smooth; level 0's last sweep
-        // writes z.
-        for k in (0..last).rev() {
-            let (head, tail) = self.levels.split_at_mut(k + 1);
-            let lvl = &mut head[k];
-            let m = if k == 0 {
-                fine_view(a, &self.fine_val)
-            } else {
-                lvl.a.view()
-            };
-            let b: &[f64] = if k == 0 { r } else { &lvl.b };
-            let xc = &tail[0].x;
-            lvl.x
-                .par_iter_mut()
-                .zip(&lvl.agg)
-                .with_min_len(PIECE)
-                .for_each(|(x, &g)| *x += coarse_scale * xc[g as usize]);
-            for s in 0..sweeps {
-                if k == 0 && s + 1 == sweeps {
-                    m.jacobi_sweep(&lvl.inv_diag, omega, b, &lvl.x, z);
-                } else {
-                    m.jacobi_sweep(&lvl.inv_diag, omega, b, &lvl.x, &mut lvl.r);
-                    std::mem::swap(&mut lvl.x, &mut lvl.r);
+        smooth_from_zero(m, inv_diag, b, x, r, sweeps, omega);
+        m.residual(b, x, r);
+        let res = &*r;
+        coarser[0]
+            .b
+            .par_iter_mut()
+            .enumerate()
+            .with_min_len(PIECE / 8)
+            .for_each(|(ci, b)| {
+                *b = members[start[ci]..start[ci + 1]]
+                    .iter()
+                    .map(|&i| res[i as usize])
+                    .sum();
+            });
+        if k + 1 >= krylov_from && coarser.len() > 1 {
+            self.krylov(coarser, k + 1);
+        } else {
+            self.solve(coarser, k + 1, None);
+        }
+        let xc = &coarser[0].x;
+        x.par_iter_mut()
+            .zip(&*agg)
+            .with_min_len(PIECE)
+            .for_each(|(x, &g)| *x += coarse_scale * xc[g as usize]);
+        for s in 0..sweeps {
+            match out.as_deref_mut() {
+                Some(z) if s + 1 == sweeps => m.jacobi_sweep(inv_diag, omega, b, x, z),
+                _ => {
+                    m.jacobi_sweep(inv_diag, omega, b, x, r);
+                    std::mem::swap(x, r);
                 }
             }
         }
     }
+
+    /// The K-cycle's solve of level `k` (`levels[0]`, not the coarsest; Notay & Vassilevski
+    /// 2008, Notay 2010): up to two steps of flexible conjugate gradients on its system, each
+    /// preconditioned by [`Cycle::solve`], the second skipped when the first leaves less than
+    /// [`K_CYCLE_SKIP`] of the residual; the result is the energy-optimal combination of the two
+    /// corrections, which makes up for what a V-cycle's piecewise-constant interpolation loses
+    /// level by level. Deterministic: its dot products are the chunked reductions of
+    /// [`crate::parallel`].
+    fn krylov<const D: usize>(&self, levels: &mut [Level<D>], k: usize) {
+        self.solve(levels, k, None);
+        let lvl = &mut levels[0];
+        std::mem::swap(&mut lvl.x, &mut lvl.c1);
+        let a = lvl.a.view();
+        // First step: c1 = B b, v1 = A c1, x = (c1ᵀb / c1ᵀv1) c1, r2 = b − A x.
+        a.mul(&lvl.c1, &mut lvl.v1);
+        let rho1 = dot(&lvl.c1, &lvl.v1, &mut lvl.partials);
+        let s1 = dot(&lvl.c1, &lvl.b, &mut lvl.partials) / rho1;
+        let (c1, v1) = (&lvl.c1, &lvl.v1);
+        if !(rho1 > 0.0 && s1.is_finite()) {
+            lvl.x.copy_from_slice(c1);
+            return;
+        }
+        lvl.r2
+            .par_iter_mut()
+            .zip(&lvl.b)
+            .zip(v1)
+            .with_min_len(PIECE)
+            .for_each(|((r2, b), v)| *r2 = b - s1 * v);
+        let rr = dot(&lvl.r2, &lvl.r2, &mut lvl.partials);
+        let bb = dot(&lvl.b, &lvl.b, &mut lvl.partials);
+        let (mut f1, mut f2) = (s1, 0.0);
+        if rr > K_CYCLE_SKIP * K_CYCLE_SKIP * bb {
+            // Second step: d = B r2 (into x), w = A d (into r), then the combination of c1 and d
+            // that minimises the error in the energy norm.
+            std::mem::swap(&mut lvl.b, &mut lvl.r2);
+            self.solve(levels, k, None);
+            let lvl = &mut levels[0];
+            std::mem::swap(&mut lvl.b, &mut lvl.r2);
+            lvl.a.view().mul(&lvl.x, &mut lvl.r);
+            let gamma = dot(&lvl.x, &lvl.v1, &mut lvl.partials);
+            let beta = dot(&lvl.x, &lvl.r, &mut lvl.partials);
+            let alpha2 = dot(&lvl.x, &lvl.r2, &mut lvl.partials);
+            let rho2 = beta - gamma * gamma / rho1;
+            if rho2 > 0.0 {
+                (f1, f2) = (s1 - gamma * alpha2 / (rho1 * rho2), alpha2 / rho2);
+            }
+        }
+        let lvl = &mut levels[0];
+        let c1 = &lvl.c1;
+        let x = lvl.x.par_iter_mut().zip(c1).with_min_len(PIECE);
+        if f2 == 0.0 {
+            x.for_each(|(x, c)| *x = f1 * c);
+        } else {
+            x.for_each(|(x, c)| *x = f1 * c + f2 * *x);
+        }
+    }
 }
+
+/// The K-cycle skips its second step when the first leaves a relative residual below this
+/// (Notay's `t = 0.25`).
+const K_CYCLE_SKIP: f64 = 0.25;
 
 #[cfg(test)]
 mod tests {
@@ -691,6 +787,47 @@ mod tests {
             .fold(0.0, f64::max);
         let scale = xj.iter().map(|v| v.abs()).fold(0.0, f64::max);
         assert!(err < 1e-7 * scale, "solutions differ by {err}");
+    }
+
+    /// The K-cycle takes fewer PCG iterations than the V-cycle on a problem deep enough (five
+    /// levels) for level 2 not to be the coarsest, more so from level 1, and gives the same
+    /// answer (26, 22 and 20 iterations when written).
+    #[test]
+    fn k_cycle_takes_fewer_iterations_than_the_v_cycle() {
+        let (a, coords) = poisson(64);
+        let n = a.n();
+        let b: Vec<f64> = (0..n).map(|i| ((i % 23) as f64 - 11.0) * 0.1).collect();
+        let params = PcgParams {
+            tolerance: 1e-10,
+            max_iterations: 500,
+        };
+        let solve = |krylov_from: usize| {
+            let mut mg = Multigrid::<3>::new(MultigridParams {
+                krylov_from,
+                ..Default::default()
+            });
+            mg.setup(&a, &coords, 1.0);
+            assert_eq!(mg.level_sizes().len(), 5, "{:?}", mg.level_sizes());
+            let mut x = vec![0.0; n];
+            let info = Pcg::default()
+                .solve(&a, &b, &mut x, &mut mg, params)
+                .unwrap();
+            (info.iterations, x)
+        };
+        let (v, xv) = solve(usize::MAX);
+        let (k2, xk) = solve(2);
+        let (k1, _) = solve(1);
+        assert!(
+            k1 <= k2 && k2 < v,
+            "iterations: V {v}, K from 2 {k2}, from 1 {k1}"
+        );
+        let scale = xv.iter().map(|v| v.abs()).fold(0.0, f64::max);
+        let err = xv
+            .iter()
+            .zip(&xk)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        assert!(err < 1e-8 * scale, "solutions differ by {err}");
     }
 
     #[test]

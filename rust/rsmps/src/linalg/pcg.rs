@@ -2,7 +2,7 @@
 //! with `Default`, a workspace, and `Result<Info, Error>`).
 
 use super::csr::CsrMatrix;
-use crate::parallel::{dot, CHUNK};
+use crate::parallel::{dot, dot2, CHUNK};
 use rayon::prelude::*;
 use std::fmt;
 
@@ -62,7 +62,8 @@ impl fmt::Display for PcgError {
 
 impl std::error::Error for PcgError {}
 
-/// `z = M⁻¹ r` for a symmetric positive definite `M ≈ A`.
+/// `z ≈ A⁻¹ r`: a symmetric positive definite `M⁻¹`, or (the K-cycle) an approximate solve that
+/// is not a fixed linear operator, which the flexible form of [`Pcg::solve`] allows.
 pub trait Preconditioner {
     fn apply(&mut self, a: &CsrMatrix, r: &[f64], z: &mut [f64]);
 }
@@ -99,10 +100,12 @@ pub struct Pcg {
     p: Vec<f64>,
     q: Vec<f64>,
     partials: Vec<f64>,
+    pairs: Vec<(f64, f64)>,
 }
 
 impl Pcg {
-    /// Solves `A x = b` starting from the guess in `x` (warm start).
+    /// Solves `A x = b` starting from the guess in `x` (warm start), by flexible preconditioned
+    /// conjugate gradients (FCG(1), Notay 2000).
     pub fn solve(
         &mut self,
         a: &CsrMatrix,
@@ -184,8 +187,12 @@ impl Pcg {
                 });
             }
             m.apply(a, &self.r, &mut self.z);
-            let rz_new = dot(&self.r, &self.z, &mut self.partials);
-            let beta = rz_new / rz;
+            // Flexible CG (Notay 2000): β makes the new direction A-orthogonal to the last one,
+            // `β = −zᵀq / pᵀq`, which for a fixed preconditioner equals the usual `rᵀz / rᵀz_old`
+            // and stays right for one that varies from application to application (the
+            // K-cycle's inner Krylov steps). Both dots in one pass.
+            let (rz_new, zq) = dot2(&self.z, &self.r, &self.q, &mut self.pairs);
+            let beta = -zq / pq;
             rz = rz_new;
             self.p
                 .par_chunks_mut(CHUNK)
