@@ -32,7 +32,8 @@ pub fn dot(a: &[f64], b: &[f64], partials: &mut Vec<f64>) -> f64 {
     })
 }
 
-/// `(a · b, a · c)` in one pass, each deterministic as [`dot`] (bitwise what it gives).
+/// `(a · b, a · c)` in one pass, each bitwise what [`dot`] gives (the same chunks, summed in
+/// order from `-0.0` as `Iterator::sum` does).
 pub fn dot2(a: &[f64], b: &[f64], c: &[f64], partials: &mut Vec<(f64, f64)>) -> (f64, f64) {
     assert!(
         a.len() == b.len() && a.len() == c.len(),
@@ -50,7 +51,7 @@ pub fn dot2(a: &[f64], b: &[f64], c: &[f64], partials: &mut Vec<(f64, f64)>) -> 
         .collect_into_vec(partials);
     partials
         .iter()
-        .fold((0.0, 0.0), |(s, t), &(x, y)| (s + x, t + y))
+        .fold((-0.0, -0.0), |(s, t), &(x, y)| (s + x, t + y))
 }
 
 /// A mutable slice that parallel tasks write through at provably disjoint ranges.
