@@ -247,6 +247,17 @@ impl<'a, V: Entry> Csr<'a, V> {
 pub(crate) mod tests {
     use super::*;
 
+    /// `(max |a − b|, max |a|)`: how far a solution `b` is from the reference `a`, and the
+    /// reference's scale.
+    pub fn max_difference(a: &[f64], b: &[f64]) -> (f64, f64) {
+        let err = a
+            .iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max);
+        (err, a.iter().map(|v| v.abs()).fold(0.0, f64::max))
+    }
+
     /// A random sparse symmetric diagonally dominant matrix (SPD) as dense rows, its entries
     /// exact in `f32` (so that dense oracles see either stored matrix).
     pub fn random_spd(n: usize, seed: u64) -> Vec<Vec<f64>> {

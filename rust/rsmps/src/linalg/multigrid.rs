@@ -654,6 +654,7 @@ const K_CYCLE_SKIP: f64 = 0.25;
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::linalg::csr::tests::max_difference;
     use crate::linalg::pcg::{Jacobi, Pcg, PcgParams};
 
     /// 3D 7-point Poisson matrix on an `n³` grid, Dirichlet on the top face only.
@@ -780,12 +781,7 @@ mod tests {
             im.iterations,
             ij.iterations
         );
-        let err = xj
-            .iter()
-            .zip(&xm)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f64::max);
-        let scale = xj.iter().map(|v| v.abs()).fold(0.0, f64::max);
+        let (err, scale) = max_difference(&xj, &xm);
         assert!(err < 1e-7 * scale, "solutions differ by {err}");
     }
 
@@ -821,12 +817,7 @@ mod tests {
             k1 <= k2 && k2 < v,
             "iterations: V {v}, K from 2 {k2}, from 1 {k1}"
         );
-        let scale = xv.iter().map(|v| v.abs()).fold(0.0, f64::max);
-        let err = xv
-            .iter()
-            .zip(&xk)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f64::max);
+        let (err, scale) = max_difference(&xv, &xk);
         assert!(err < 1e-8 * scale, "solutions differ by {err}");
     }
 

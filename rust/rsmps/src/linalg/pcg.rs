@@ -213,7 +213,7 @@ impl Pcg {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::linalg::csr::tests::random_spd;
+    use crate::linalg::csr::tests::{max_difference, random_spd};
     use crate::linalg::dense::Cholesky;
 
     #[test]
@@ -243,12 +243,7 @@ mod tests {
             )
             .unwrap();
         assert!(info.iterations > 0 && info.residual <= 1e-12);
-        let err = x
-            .iter()
-            .zip(&direct)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0, f64::max);
-        let scale = direct.iter().map(|v| v.abs()).fold(0.0, f64::max);
+        let (err, scale) = max_difference(&direct, &x);
         assert!(err < 1e-9 * scale, "max error {err}");
     }
 
