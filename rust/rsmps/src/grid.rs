@@ -45,6 +45,16 @@ impl<const D: usize> CellGrid<D> {
         self.dims
     }
 
+    /// The least `reach` of [`CellGrid::for_each_near`] that visits every particle closer than
+    /// `radius` to the point: a particle `r < radius` away lies within `⌈radius / h⌉` cells of
+    /// the point's cell along each axis (cell coordinates differ by less than `radius / h`, so
+    /// their floors by at most its ceiling). The ratio is enlarged by 1e-9 against the rounding
+    /// of the two cell coordinates (below 1e-13 of a cell), so a radius of exactly one cell
+    /// still reaches two.
+    pub fn reach(&self, radius: f64) -> usize {
+        (radius / self.cell_size * (1.0 + 1e-9)).ceil() as usize
+    }
+
     /// Integer cell coordinates of a point, or `None` outside the grid.
     #[inline]
     pub fn coords(&self, x: &Vector<D>) -> Option<[usize; D]> {
@@ -165,5 +175,55 @@ impl<const D: usize> CellGrid<D> {
                 f(j as usize);
             }
         });
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `reach(R)` visits every particle closer than `R`: random particles and probe points, and
+    /// probe points on cell faces with particles just inside `R` along an axis (the case where
+    /// the cell coordinates differ by almost `R / h`).
+    #[test]
+    fn reach_covers_the_radius() {
+        let h = 0.021;
+        let (lo, hi) = (Vector::<3>::repeat(-0.2), Vector::<3>::repeat(0.2));
+        let mut rnd = crate::test_rng::uniform(7);
+        let mut grid = CellGrid::new(lo, hi, h);
+        for radius in [0.5 * h, h, 1.2 * h, 2.4 * h] {
+            let mut probes: Vec<Vector<3>> = (0..50)
+                .map(|_| Vector::<3>::from_fn(|_, _| 0.3 * (rnd() - 0.5)))
+                .collect();
+            let mut pos: Vec<Vector<3>> = (0..4000)
+                .map(|_| Vector::<3>::from_fn(|_, _| 0.38 * (rnd() - 0.5)))
+                .collect();
+            for k in -3..3 {
+                let x = Vector::<3>::new(-0.2 + (k + 10) as f64 * h, 0.01, -0.02);
+                probes.push(x);
+                for s in [-1.0, 1.0] {
+                    let mut y = x;
+                    y[0] += s * radius * (1.0 - 1e-15);
+                    pos.push(y);
+                }
+            }
+            grid.build(&pos).unwrap();
+            let reach = grid.reach(radius);
+            assert!(reach <= (radius / h).ceil() as usize + 1);
+            for x in &probes {
+                let mut seen = vec![false; pos.len()];
+                grid.for_each_near(x, reach, |j| seen[j] = true);
+                for (j, y) in pos.iter().enumerate() {
+                    if (y - x).norm() < radius {
+                        assert!(
+                            seen[j],
+                            "R = {radius}: particle {j} at {y:?} missed from {x:?}"
+                        );
+                    }
+                }
+            }
+        }
+        // A wave gauge's support, 2.4 l0, in cells of 2.1 l0: two cells (three before).
+        assert_eq!(grid.reach(2.4 / 2.1 * h), 2);
     }
 }

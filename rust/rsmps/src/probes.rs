@@ -21,6 +21,7 @@ use crate::kernel::weight;
 use crate::lattice::for_each_offset;
 use crate::particles::Kind;
 use crate::Vector;
+use rayon::prelude::*;
 
 /// One sensor.
 #[derive(Debug, Clone, PartialEq)]
@@ -66,7 +67,7 @@ impl<const D: usize> PressureProbe<D> {
         kind: &[Kind],
         pressure: &[f64],
     ) -> (f64, f64) {
-        let reach = (self.radius / grid.cell_size()).ceil() as usize + 1;
+        let reach = grid.reach(self.radius);
         let (mut sw, mut swp, mut fluid) = (0.0, 0.0, 0.0);
         grid.for_each_near(&self.position, reach, |j| {
             if kind[j] == Kind::Dummy {
@@ -134,7 +135,7 @@ impl<const D: usize> ElevationProbe<D> {
     fn fraction(&self, grid: &CellGrid<D>, positions: &[Vector<D>], kind: &[Kind], z: f64) -> f64 {
         let mut p = self.base;
         p[D - 1] = z;
-        let reach = (2.0 * self.radius / grid.cell_size()).ceil() as usize + 1;
+        let reach = grid.reach(2.0 * self.radius);
         let mut s = 0.0;
         grid.for_each_near(&p, reach, |j| {
             if kind[j] == Kind::Fluid {
@@ -213,6 +214,8 @@ pub struct ProbeSet<const D: usize> {
     /// Row-major `(samples, probes)`.
     pub values: Vec<f64>,
     pub validity: Vec<f64>,
+    /// This sample's `(value, validity)` per probe (scratch of [`ProbeSet::record`]).
+    samples: Vec<(f64, f64)>,
 }
 
 impl<const D: usize> ProbeSet<D> {
@@ -249,12 +252,18 @@ impl<const D: usize> ProbeSet<D> {
         pressure: &[f64],
     ) {
         self.times.push(time);
-        for pr in &self.probes {
-            let (p, v) = match pr {
+        // One task per probe (each sums in its own fixed order, so the samples do not depend
+        // on the thread count); the wave gauges, a hundred kernel sums each, dominate.
+        self.probes
+            .par_iter()
+            .with_max_len(1)
+            .map(|pr| match pr {
                 Probe::Pressure(s) => s.sample(grid, positions, kind, pressure),
                 Probe::Elevation(s) => s.sample(grid, positions, kind),
                 Probe::Force(s) => (s.sample(positions, kind, pressure), 1.0),
-            };
+            })
+            .collect_into_vec(&mut self.samples);
+        for &(p, v) in &self.samples {
             self.values.push(p);
             self.validity.push(v);
         }
