@@ -410,16 +410,29 @@ impl<const D: usize> Simulation<D> {
     fn check(&self) -> Result<(), Error> {
         let (lo, hi) = (self.domain_min, self.domain_max);
         let umax = self.params.courant_max * self.params.spacing / self.params.time_step;
+        // Without short circuits (a comparison with NaN is false, so a non-finite position
+        // fails the domain test and a non-finite velocity the speed test): the test of a
+        // particle is a few vector instructions instead of a branch per component.
+        let umax2 = umax * umax;
         let bad = |x: &Vector<D>, u: &Vector<D>| {
-            x.iter().chain(u.iter()).any(|v| !v.is_finite())
-                || (0..D).any(|d| x[d] < lo[d] || x[d] > hi[d])
-                || u.norm() > umax
+            let mut ok = u.norm_squared() <= umax2;
+            for d in 0..D {
+                ok &= (x[d] >= lo[d]) & (x[d] <= hi[d]);
+            }
+            !ok
         };
+        // In chunks: an item-by-item parallel search costs more than the test itself.
+        let chunk = crate::parallel::CHUNK;
         let first = self
             .positions
-            .par_iter()
-            .zip(self.velocities.par_iter())
-            .position_first(|(x, u)| bad(x, u));
+            .par_chunks(chunk)
+            .zip(self.velocities.par_chunks(chunk))
+            .enumerate()
+            .filter_map(|(c, (xs, us))| {
+                let k = xs.iter().zip(us).position(|(x, u)| bad(x, u))?;
+                Some(c * chunk + k)
+            })
+            .min();
         let Some(i) = first else { return Ok(()) };
         let (x, u) = (self.positions[i], self.velocities[i]);
         let what = if x.iter().chain(u.iter()).any(|v| !v.is_finite()) {
@@ -441,5 +454,73 @@ impl<const D: usize> Simulation<D> {
             x.as_slice(),
             u.as_slice()
         )))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Params;
+
+    /// The end-of-step check names the particle and what is wrong with it: a non-finite
+    /// position or velocity, a position outside the domain, or a speed beyond `courant_max`
+    /// (and lets a particle at the edge of each limit pass).
+    #[test]
+    fn check_names_the_offending_particle() {
+        let l0 = 0.01;
+        let pos: Vec<Vector<2>> = (0..25)
+            .map(|k| Vector::<2>::new((k % 5) as f64 * l0, (k / 5) as f64 * l0))
+            .collect();
+        let n = pos.len();
+        let (lo, hi) = (Vector::<2>::repeat(-0.1), Vector::<2>::repeat(0.1));
+        let params = Params::new(l0, 1e-3, Vector::<2>::new(0.0, -9.81));
+        let umax = params.courant_max * l0 / params.time_step;
+        let make = || {
+            Simulation::new(
+                params.clone(),
+                pos.clone(),
+                vec![Vector::<2>::zeros(); n],
+                vec![Kind::Fluid; n],
+                lo,
+                hi,
+            )
+            .unwrap()
+        };
+        let sim = make();
+        assert!(sim.check().is_ok());
+        let message = |change: &dyn Fn(&mut Simulation<2>)| {
+            let mut s = make();
+            change(&mut s);
+            s.check().err().map(|e| e.to_string())
+        };
+        let i = sim.order.iter().position(|&o| o == 7).unwrap();
+        let cases: [(&dyn Fn(&mut Simulation<2>), Option<&str>); 7] = [
+            (&|s| s.velocities[i][1] = f64::NAN, Some("non-finite")),
+            (&|s| s.positions[i][0] = f64::INFINITY, Some("non-finite")),
+            (
+                &|s| s.positions[i][1] = -0.1000001,
+                Some("left the tank domain"),
+            ),
+            (&|s| s.positions[i][0] = 0.1, None),
+            (
+                &|s| s.velocities[i][0] = 1.001 * umax,
+                Some("Courant number"),
+            ),
+            (&|s| s.velocities[i][0] = -0.999 * umax, None),
+            (
+                &|s| s.velocities[i] = Vector::<2>::repeat(0.75 * umax),
+                Some("Courant number"),
+            ),
+        ];
+        for (change, want) in cases {
+            let got = message(change);
+            match want {
+                None => assert_eq!(got, None),
+                Some(w) => {
+                    let m = got.expect("an error");
+                    assert!(m.contains(w) && m.contains("particle 7 "), "{m}");
+                }
+            }
+        }
     }
 }
