@@ -494,7 +494,8 @@ mod tests {
             s.check().err().map(|e| e.to_string())
         };
         let i = sim.order.iter().position(|&o| o == 7).unwrap();
-        let cases: [(&dyn Fn(&mut Simulation<2>), Option<&str>); 7] = [
+        type Change<'a> = &'a dyn Fn(&mut Simulation<2>);
+        let cases: [(Change, Option<&str>); 7] = [
             (&|s| s.velocities[i][1] = f64::NAN, Some("non-finite")),
             (&|s| s.positions[i][0] = f64::INFINITY, Some("non-finite")),
             (
