@@ -140,13 +140,7 @@ impl<const D: usize> Multigrid<D> {
             let l0 = &mut self.levels[0];
             l0.coords.clear();
             l0.coords.extend_from_slice(coords);
-            a.diagonal(&mut l0.inv_diag);
-            invert(&mut l0.inv_diag);
-            self.fine_val.resize(a.nnz(), 0.0);
-            self.fine_val
-                .par_iter_mut()
-                .zip(&a.val)
-                .for_each(|(s, &v)| *s = Stored::from_f64(v));
+            stored_copy_and_inverse_diagonal(a, &mut self.fine_val, &mut l0.inv_diag);
             for v in [&mut l0.x, &mut l0.r] {
                 v.resize(a.n(), 0.0);
             }
@@ -251,6 +245,42 @@ fn fine_view<'a>(a: &'a CsrMatrix, val: &'a [Stored]) -> Csr<'a, Stored> {
         col: &a.col,
         val,
     }
+}
+
+/// The [`Stored`] copy of `a`'s values and the inverse of its diagonal, in one pass by rows
+/// (the diagonal is looked up while the row's values are copied; the pressure matrix stores it
+/// first). Bitwise the separate passes; at B2 on two threads (temporary timers, one run each)
+/// 1.44 ms per set-up against 1.65–1.9 for the three passes (the diagonal alone 0.7: a cache
+/// line of columns per row, fetched by a pass of its own).
+fn stored_copy_and_inverse_diagonal(
+    a: &CsrMatrix,
+    copy: &mut Vec<Stored>,
+    inv_diag: &mut Vec<f64>,
+) {
+    copy.resize(a.nnz(), 0.0);
+    inv_diag.resize(a.n(), 0.0);
+    let out = crate::parallel::DisjointSlice::new(copy);
+    inv_diag
+        .par_iter_mut()
+        .enumerate()
+        .with_min_len(PIECE / 2)
+        .for_each(|(i, d)| {
+            let (c, v) = a.row(i);
+            // SAFETY: rows are disjoint ranges of the values.
+            let o = unsafe { out.range(a.row_ptr[i]..a.row_ptr[i + 1]) };
+            for (o, &x) in o.iter_mut().zip(v) {
+                *o = Stored::from_f64(x);
+            }
+            let diag = match c.first() {
+                Some(&j) if j as usize == i => v[0],
+                _ => c
+                    .iter()
+                    .zip(v)
+                    .find(|(&j, _)| j as usize == i)
+                    .map_or(0.0, |(_, &x)| x),
+            };
+            *d = if diag > 0.0 { 1.0 / diag } else { 0.0 };
+        });
 }
 
 fn invert(d: &mut [f64]) {
