@@ -122,6 +122,36 @@ impl<const D: usize> CellGrid<D> {
         &self.cell_of
     }
 
+    /// One flag per cell into `out`: whether a particle `j` with `pick(j)` lies in the cell or
+    /// one next to it, i.e. whether the neighbour lists (radius ≤ the cell size) of the cell's
+    /// particles can hold such a particle, as of the last build.
+    pub fn mark_near(&self, pick: impl Fn(usize) -> bool, out: &mut Vec<bool>) {
+        out.clear();
+        out.resize(self.counts.len(), false);
+        for (j, &cell) in self.cell_of.iter().enumerate() {
+            if !pick(j) {
+                continue;
+            }
+            let mut c = [0usize; D];
+            let mut rest = cell as usize;
+            for d in (0..D).rev() {
+                c[d] = rest % self.dims[d];
+                rest /= self.dims[d];
+            }
+            for_each_offset::<D>(1, |k| {
+                let mut cc = [0usize; D];
+                for d in 0..D {
+                    let v = c[d] as i64 + k[d];
+                    if v < 0 || v >= self.dims[d] as i64 {
+                        return;
+                    }
+                    cc[d] = v as usize;
+                }
+                out[self.linear(cc)] = true;
+            });
+        }
+    }
+
     /// Calls `f(run)` for the particles of the cells within one cell of cell `cell` (a linear
     /// index from [`cell_of`](Self::cell_of)), each `run` a slice of [`cell_order`](Self::cell_order)
     /// covering up to three cells adjacent along the last axis. The concatenated runs visit the
@@ -225,5 +255,31 @@ mod tests {
         }
         // A wave gauge's support, 2.4 l0, in cells of 2.1 l0: two cells (three before).
         assert_eq!(grid.reach(2.4 / 2.1 * h), 2);
+    }
+
+    /// `mark_near` flags exactly the cells within one cell (per axis) of a picked particle's.
+    #[test]
+    fn mark_near_flags_the_cells_next_to_picked_particles() {
+        let h = 0.1;
+        let mut grid = CellGrid::new(Vector::<2>::zeros(), Vector::<2>::repeat(0.95), h);
+        let mut rnd = crate::test_rng::uniform(3);
+        let pos: Vec<Vector<2>> = (0..40)
+            .map(|_| Vector::<2>::from_fn(|_, _| 0.95 * rnd()))
+            .collect();
+        grid.build(&pos).unwrap();
+        let picked = |j: usize| j.is_multiple_of(7);
+        let mut marks = Vec::new();
+        grid.mark_near(picked, &mut marks);
+        let dims = grid.dims();
+        assert_eq!(marks.len(), dims[0] * dims[1]);
+        for a in 0..dims[0] {
+            for b in 0..dims[1] {
+                let want = pos.iter().enumerate().any(|(j, x)| {
+                    let c = grid.coords(x).unwrap();
+                    picked(j) && c[0].abs_diff(a) <= 1 && c[1].abs_diff(b) <= 1
+                });
+                assert_eq!(marks[a * dims[1] + b], want, "cell ({a}, {b})");
+            }
+        }
     }
 }

@@ -49,6 +49,10 @@ pub struct Simulation<const D: usize> {
     /// For each dummy particle the wall particle whose pressure it carries (`u32::MAX` for
     /// fluid and wall particles, and for a dummy with no wall particle near it).
     pub(crate) wall_of: Vec<u32>,
+    /// Per grid cell: whether a wall or dummy particle lies in it or next to it (walls and
+    /// dummies are at rest in the tank frame, so this is set once). Fluid particles in the
+    /// other cells have no solid neighbour, which the wall guard skips.
+    pub(crate) near_solid: Vec<bool>,
     /// Internal index → index in the caller's arrays: particles are kept sorted by cell (for
     /// cache locality) and every accessor returns the caller's order.
     pub(crate) order: Vec<u32>,
@@ -196,6 +200,8 @@ impl<const D: usize> Simulation<D> {
             .expect("particles were checked to lie inside the domain");
         neighbors.build(&grid, &positions, radius, |i| kind[i] == Kind::Dummy);
         let wall_of = nearest_walls(&grid, &positions, &kind, &params);
+        let mut near_solid = Vec::new();
+        grid.mark_near(|j| kind[j] != Kind::Fluid, &mut near_solid);
         let multigrid = Multigrid::new(MultigridParams::default());
         let mut sim = Simulation {
             params,
@@ -206,6 +212,7 @@ impl<const D: usize> Simulation<D> {
             divergence: vec![0.0; n],
             surface: vec![false; n],
             wall_of,
+            near_solid,
             order: (0..n as u32).collect(),
             reorder_done: Vec::new(),
             reorder_inverse: Vec::new(),

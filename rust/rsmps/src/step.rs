@@ -344,12 +344,14 @@ impl<const D: usize> Simulation<D> {
                 }
             });
         if prm.wall_clearance > 0.0 {
+            let (cell_of, near) = (self.grid.cell_of(), &self.near_solid);
             let guarded = wall_guard::apply(
                 Particles {
                     positions: &self.positions,
                     kind: &self.kind,
                     neighbors: &self.neighbors,
                 },
+                |i| near[cell_of[i] as usize],
                 &self.wall_of,
                 l0,
                 prm.re_number_density * l0,

@@ -22,9 +22,13 @@ use rayon::prelude::*;
 /// from its nearest wall particle's plane, and its velocity into the wall is removed.
 /// `wall_of[j]` is the wall particle a dummy `j` belongs to (`u32::MAX` for other kinds); `re`
 /// (m) is the radius over which a wall particle's solid neighbours define its normal; `l0` the
-/// spacing of the wall lattice. Returns how many particles were moved.
+/// spacing of the wall lattice. `near(i)` is false only where particle `i`'s neighbour list
+/// holds no wall or dummy particle (those particles are skipped without a look at their lists).
+/// Returns how many particles were moved.
+#[allow(clippy::too_many_arguments)]
 pub fn apply<const D: usize>(
     p: Particles<D>,
+    near: impl Fn(usize) -> bool + Sync,
     wall_of: &[u32],
     l0: f64,
     re: f64,
@@ -41,7 +45,7 @@ pub fn apply<const D: usize>(
         .enumerate()
         .map(|(i, (dx, u))| {
             *dx = Vector::<D>::zeros();
-            if p.kind[i] != Kind::Fluid {
+            if p.kind[i] != Kind::Fluid || !near(i) {
                 return 0;
             }
             let mut nearest = (f64::INFINITY, usize::MAX);
@@ -143,7 +147,7 @@ mod tests {
         let mut vel = vec![Vector::<2>::zeros(); x.len()];
         vel[x.len() - u.len()..].copy_from_slice(u);
         let mut moved = vec![Vector::<2>::zeros(); x.len()];
-        let count = apply(p, &wall_of, 1.0, 2.1, 0.5, &mut vel, &mut moved);
+        let count = apply(p, |_| true, &wall_of, 1.0, 2.1, 0.5, &mut vel, &mut moved);
         u.copy_from_slice(&vel[x.len() - u.len()..]);
         (count, moved[x.len() - u.len()..].to_vec())
     }
