@@ -363,12 +363,12 @@ fn aggregate<const D: usize>(fine: &mut Level<D>, coarse: &mut Level<D>, cell_ma
     }
 }
 
-/// Scratch of one worker while summing an aggregate's row: a dense window of `(2r+1)^D` slots.
+/// Scratch of one worker while summing an aggregate's row: a dense window of `(2r+1)^D` slots,
+/// each with its sum and a fine node of the aggregate it stands for (`u32::MAX`: untouched).
 #[derive(Default)]
 struct Window {
     val: Vec<f64>,
-    col: Vec<u32>,
-    touched: Vec<usize>,
+    node: Vec<u32>,
 }
 
 thread_local! {
@@ -448,15 +448,35 @@ fn galerkin<V: Entry, const D: usize>(
                         );
                     }
                 }
-                if w.col[slot] == u32::MAX {
-                    let cj = fine.agg[j as usize];
-                    w.col[slot] = cj;
-                    w.touched.push(slot);
-                }
+                w.node[slot] = j;
                 w.val[slot] += Into::<f64>::into(v);
             }
         }
-        w.touched.sort_unstable();
+    };
+    // The row out of the window, in slot order (the aggregates' coordinate order), without a
+    // branch per slot: every slot is written at `e`, which only a touched one advances. Against
+    // a list of the touched slots, sorted, and a test per entry for the first touch: set-up at
+    // B2 on two threads 0.5–1 ms less (four alternating runs each at rest and at jitter 0.2),
+    // bitwise equal.
+    let emit = |w: &mut Window, blk: &mut RowBlock| {
+        let first = blk.col.len();
+        blk.col.resize(first + size, 0);
+        blk.val.resize(first + size, 0.0);
+        let (oc, ov) = (&mut blk.col[first..], &mut blk.val[first..]);
+        let mut e = 0;
+        for (v, node) in w.val[..size].iter_mut().zip(&mut w.node[..size]) {
+            let hit = *node != u32::MAX;
+            oc[e] = fine.agg[if hit { *node as usize } else { 0 }];
+            ov[e] = Stored::from_f64(*v);
+            e += hit as usize;
+            *v = 0.0;
+            *node = u32::MAX;
+        }
+        let stored = padded_len(e);
+        blk.len.push(stored as u32);
+        blk.col.resize(first + stored, 0);
+        blk.val.resize(first + stored, 0.0);
+        pad_row(&mut blk.col[first..], &mut blk.val[first..], e);
     };
     let nb = nc.div_ceil(GALERKIN_BLOCK);
     if blocks.len() < nb {
@@ -470,26 +490,14 @@ fn galerkin<V: Entry, const D: usize>(
                 let w = &mut *w.borrow_mut();
                 if w.val.len() < size {
                     w.val.resize(size, 0.0);
-                    w.col.resize(size, u32::MAX);
+                    w.node.resize(size, u32::MAX);
                 }
                 blk.len.clear();
                 blk.col.clear();
                 blk.val.clear();
                 for ci in b * GALERKIN_BLOCK..((b + 1) * GALERKIN_BLOCK).min(nc) {
                     sum_row(w, ci);
-                    let (len, stored) = (w.touched.len(), padded_len(w.touched.len()));
-                    blk.len.push(stored as u32);
-                    let first = blk.col.len();
-                    for &s in &w.touched {
-                        blk.col.push(w.col[s]);
-                        blk.val.push(Stored::from_f64(w.val[s]));
-                        w.val[s] = 0.0;
-                        w.col[s] = u32::MAX;
-                    }
-                    blk.col.resize(first + stored, 0);
-                    blk.val.resize(first + stored, 0.0);
-                    pad_row(&mut blk.col[first..], &mut blk.val[first..], len);
-                    w.touched.clear();
+                    emit(w, blk);
                 }
             });
         });
