@@ -69,8 +69,9 @@ impl<const D: usize> PressureSystem<D> {
         self.unknowns.len()
     }
 
-    /// Assembles the PPE at the current positions. `surface`, `number_density`, `divergence`
-    /// (the velocity divergence of u*, 1/s, from
+    /// Assembles the PPE at the current positions. `surface`, `bound`, `number_density`,
+    /// `divergence` (the velocity divergence of u*, 1/s, and `bound` the neighbours carrying a
+    /// pressure within the Laplacian radius, both from
     /// [`crate::operators::number_density_and_divergence`]) and `previous` (pressure, Pa) are per
     /// particle; the domain and `l0` define the lattice cells (particles of the initial lattice
     /// sit at cell centres).
@@ -79,6 +80,7 @@ impl<const D: usize> PressureSystem<D> {
         &mut self,
         p: Particles<D>,
         surface: &[bool],
+        bound: &[u32],
         number_density: &[f64],
         divergence: &[f64],
         previous: &[f64],
@@ -101,30 +103,18 @@ impl<const D: usize> PressureSystem<D> {
         }
         let rows = self.unknowns.len();
         let (row_of, unknowns) = (&self.row_of, &self.unknowns);
-        // Pass 1: entries per row (stored padded, see `csr::ROW_MULTIPLE`), and whether the row
-        // touches a surface particle.
+        // Row lengths from the bound: the diagonal and every neighbour carrying a pressure,
+        // stored padded (see `csr::ROW_MULTIPLE`); the neighbours on the free surface leave
+        // explicit zeros behind. A pass of its own that counted the unknowns among the
+        // neighbours cost 3 ms per step at B2, the zeros (rows next to the surface) 1–2 % more
+        // entries.
         self.counts.resize(rows, 0);
         self.grounded.resize(rows, false);
         self.rhs.resize(rows, 0.0);
-        self.entries = self
-            .counts
+        self.counts
             .par_iter_mut()
-            .zip(self.grounded.par_iter_mut())
-            .enumerate()
-            .map(|(r, (count, grounded))| {
-                let (mut c, mut g) = (1usize, false);
-                p.for_each_within(unknowns[r] as usize, k.re, with_pressure, |j, _, _| {
-                    if row_of[j] == u32::MAX {
-                        g = true;
-                    } else {
-                        c += 1;
-                    }
-                });
-                *count = padded_len(c) as u32;
-                *grounded = g;
-                c
-            })
-            .sum();
+            .zip(unknowns.par_iter())
+            .for_each(|(c, &i)| *c = padded_len(1 + bound[i as usize] as usize) as u32);
         prefix_sum(&self.counts, &mut self.matrix.row_ptr);
         let nnz = self.matrix.row_ptr[rows];
         self.matrix.col.resize(nnz, 0);
@@ -137,14 +127,16 @@ impl<const D: usize> PressureSystem<D> {
         let c = k.laplacian;
         let src_div = (1.0 - k.gamma) * k.density / k.time_step;
         let src_n = k.gamma * k.density / (k.time_step * k.time_step);
-        // Pass 2: entries (diagonal first, then the padding), right-hand side, warm start,
-        // lattice coordinates.
-        self.rhs
+        // Entries (diagonal first, then the padding), whether the row touches a surface
+        // particle, right-hand side, warm start, lattice coordinates.
+        self.entries = self
+            .rhs
             .par_iter_mut()
             .zip(self.x.par_iter_mut())
             .zip(self.coords.par_iter_mut())
+            .zip(self.grounded.par_iter_mut())
             .enumerate()
-            .for_each(|(r, ((rhs, x), coord))| {
+            .map(|(r, (((rhs, x), coord), grounded))| {
                 let i = unknowns[r] as usize;
                 // SAFETY: rows are disjoint ranges of row_ptr.
                 let (oc, ov) = unsafe {
@@ -154,8 +146,7 @@ impl<const D: usize> PressureSystem<D> {
                     )
                 };
                 oc[0] = r as u32;
-                let mut diag = 0.0;
-                let mut e = 1;
+                let (mut diag, mut e, mut g) = (0.0, 1, false);
                 p.for_each_within(i, k.re, with_pressure, |j, _, dist| {
                     let w = c * weight(dist, k.re);
                     diag += w;
@@ -163,10 +154,13 @@ impl<const D: usize> PressureSystem<D> {
                         oc[e] = row_of[j];
                         ov[e] = -w;
                         e += 1;
+                    } else {
+                        g = true;
                     }
                 });
                 ov[0] = diag;
                 pad_row(oc, ov, e);
+                *grounded = g;
                 let source = src_div * divergence[i] - src_n * (number_density[i] - k.n0) / k.n0;
                 *rhs = -source;
                 *x = previous[i];
@@ -176,7 +170,9 @@ impl<const D: usize> PressureSystem<D> {
                     let c = ((xi[d] - origin[d]) / l0).floor().clamp(0.0, n - 1.0);
                     coord[d] = (2.0 * c - (n - 1.0)) as i32;
                 }
-            });
+                e
+            })
+            .sum();
         self.treat_enclosed(k, previous);
     }
 

@@ -121,15 +121,21 @@ impl<const D: usize> Simulation<D> {
             kind: &self.kind,
             neighbors: &self.neighbors,
         };
-        self.divergence.resize(self.positions.len(), 0.0);
+        let n = self.positions.len();
+        self.divergence.resize(n, 0.0);
+        self.pressure_neighbors.resize(n, 0);
         operators::number_density_and_divergence(
             p,
-            re,
-            self.params.re_gradient * l0,
+            (
+                re,
+                self.params.re_gradient * l0,
+                self.params.re_laplacian * l0,
+            ),
             self.constants.n0_gradient,
             &self.velocities,
             &mut self.number_density,
             &mut self.divergence,
+            &mut self.pressure_neighbors,
         );
         let t = SurfaceThresholds {
             n_low: self.params.surface_n_low,
@@ -282,6 +288,7 @@ impl<const D: usize> Simulation<D> {
         self.system.assemble(
             view,
             &self.surface,
+            &self.pressure_neighbors,
             &self.number_density,
             &self.divergence,
             &self.pressure,
