@@ -108,11 +108,14 @@ pub fn number_density_and_divergence<const D: usize>(
                 let ui = velocity[i];
                 p.for_each_within(i, re.max(re_div).max(re_count), all, |j, d, r| {
                     let r2 = d.norm_squared();
+                    let w = weight(r, re);
                     if r2 < re2 {
-                        sn += weight(r, re);
+                        sn += w;
                     }
                     if r2 < rd2 {
-                        sd += (velocity[j] - ui).dot(&d) / (r * r) * weight(r, re_div);
+                        // One kernel division per pair where the radii are equal (the default).
+                        let wd = if re_div == re { w } else { weight(r, re_div) };
+                        sd += (velocity[j] - ui).dot(&d) / (r * r) * wd;
                     }
                     count += (r2 < rc2 && p.kind[j].has_pressure()) as u32;
                 });
