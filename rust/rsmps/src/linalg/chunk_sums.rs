@@ -62,6 +62,16 @@ pub fn each_row_scalar<V: Copy + Into<f64>>(
     }
 }
 
+/// Entries ahead of the row being summed at which the AVX2 loop prefetches the columns and
+/// values (2 KiB of columns ahead). The hardware prefetchers of the development machine (a KVM
+/// guest) leave the product at 65–75 % of the triad's bandwidth; with this software prefetch
+/// (`tank_bench`, three alternating runs each): B3 product 11.2 / 13.8 / 13.1 → 9.3 / 9.0 /
+/// 9.8 ms (90–95 % of the triad), preconditioner application 27.8 / 25.0 / 24.9 → 16.9 / 16.6 /
+/// 20.9 ms, solve 0.66 / 0.79 / 0.88 → 0.61 / 0.56 / 0.56 s per step; B2 solve 69.0 / 58.6 /
+/// 62.3 → 53.1 / 53.4 / 60.8 ms (in a slow hour of the machine). 256 to 2,048 entries ahead
+/// measured alike. Bitwise the same sums.
+const PREFETCH_AHEAD: usize = 512;
+
 /// A stored value type with an AVX2 row loop.
 pub trait Lanes: Copy + Into<f64> {
     /// [`each_row`] with AVX2.
@@ -112,8 +122,24 @@ macro_rules! lanes {
                     );
                     let last = _mm_set1_epi32((x.len() - 1) as i32);
                     let mut beyond = _mm_setzero_si128();
+                    let (cp, vp) = (col.as_ptr(), val.as_ptr());
+                    let len = col.len().min(val.len());
                     for i in rows {
                         let r = row_ptr[i]..row_ptr[i + 1];
+                        // The streams PREFETCH_AHEAD entries on, a cache line of columns (16)
+                        // at a time with its values.
+                        let mut e = r.start + PREFETCH_AHEAD;
+                        let end = (r.end + PREFETCH_AHEAD).min(len);
+                        while e < end {
+                            // A prefetch reads nothing and cannot fault (the addresses are
+                            // formed without `add`'s in-bounds requirement).
+                            _mm_prefetch::<_MM_HINT_T0>(cp.wrapping_add(e) as *const i8);
+                            _mm_prefetch::<_MM_HINT_T0>(vp.wrapping_add(e) as *const i8);
+                            if std::mem::size_of::<$v>() == 8 {
+                                _mm_prefetch::<_MM_HINT_T0>(vp.wrapping_add(e + 8) as *const i8);
+                            }
+                            e += 16;
+                        }
                         let (c, v) = (&col[r.clone()], &val[r]);
                         let whole = c.len().min(v.len()) / 4 * 4;
                         let mut s = _mm256_setzero_pd();
