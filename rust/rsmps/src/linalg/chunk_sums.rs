@@ -72,6 +72,32 @@ pub fn each_row_scalar<V: Copy + Into<f64>>(
 /// measured alike. Bitwise the same sums.
 const PREFETCH_AHEAD: usize = 512;
 
+/// Prefetches into L1 the columns and values of the entries `range` of a matrix in compressed
+/// rows (clipped to the arrays), a cache line of columns (16 entries) at a time with its values.
+/// Nothing off x86-64.
+#[inline(always)]
+pub fn prefetch<V>(col: &[u32], val: &[V], range: Range<usize>) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+        let (cp, vp) = (col.as_ptr(), val.as_ptr());
+        let end = range.end.min(col.len()).min(val.len());
+        let mut e = range.start;
+        while e < end {
+            // SAFETY: SSE is part of the x86-64 baseline, and a prefetch reads nothing and
+            // cannot fault (the addresses are formed without `add`'s in-bounds requirement).
+            unsafe {
+                _mm_prefetch::<_MM_HINT_T0>(cp.wrapping_add(e) as *const i8);
+                _mm_prefetch::<_MM_HINT_T0>(vp.wrapping_add(e) as *const i8);
+                if std::mem::size_of::<V>() > 4 {
+                    _mm_prefetch::<_MM_HINT_T0>(vp.wrapping_add(e + 8) as *const i8);
+                }
+            }
+            e += 16;
+        }
+    }
+}
+
 /// A stored value type with an AVX2 row loop.
 pub trait Lanes: Copy + Into<f64> {
     /// [`each_row`] with AVX2.
@@ -122,24 +148,10 @@ macro_rules! lanes {
                     );
                     let last = _mm_set1_epi32((x.len() - 1) as i32);
                     let mut beyond = _mm_setzero_si128();
-                    let (cp, vp) = (col.as_ptr(), val.as_ptr());
-                    let len = col.len().min(val.len());
                     for i in rows {
                         let r = row_ptr[i]..row_ptr[i + 1];
-                        // The streams PREFETCH_AHEAD entries on, a cache line of columns (16)
-                        // at a time with its values.
-                        let mut e = r.start + PREFETCH_AHEAD;
-                        let end = (r.end + PREFETCH_AHEAD).min(len);
-                        while e < end {
-                            // A prefetch reads nothing and cannot fault (the addresses are
-                            // formed without `add`'s in-bounds requirement).
-                            _mm_prefetch::<_MM_HINT_T0>(cp.wrapping_add(e) as *const i8);
-                            _mm_prefetch::<_MM_HINT_T0>(vp.wrapping_add(e) as *const i8);
-                            if std::mem::size_of::<$v>() == 8 {
-                                _mm_prefetch::<_MM_HINT_T0>(vp.wrapping_add(e + 8) as *const i8);
-                            }
-                            e += 16;
-                        }
+                        // The streams PREFETCH_AHEAD entries on.
+                        prefetch(col, val, r.start + PREFETCH_AHEAD..r.end + PREFETCH_AHEAD);
                         let (c, v) = (&col[r.clone()], &val[r]);
                         let whole = c.len().min(v.len()) / 4 * 4;
                         let mut s = _mm256_setzero_pd();

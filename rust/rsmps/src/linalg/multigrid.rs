@@ -15,6 +15,7 @@
 //! its own cycle, [`MultigridParams::krylov_from`]). Every loop is a gather and every dot product
 //! a chunked reduction, so the result does not depend on the thread count.
 
+use super::chunk_sums::prefetch;
 use super::csr::{pad_row, padded_len, Csr, CsrMatrix, Entry};
 use super::dense::Cholesky;
 use super::pcg::Preconditioner;
@@ -379,6 +380,12 @@ thread_local! {
 /// own buffers, in one pass, then copied into the CSR arrays.
 const GALERKIN_BLOCK: usize = 256;
 
+/// Coarse rows ahead of the one being summed whose members' fine rows the Galerkin product
+/// prefetches: the members of an aggregate are rows far apart in the fine order, more streams
+/// than the hardware prefetchers follow. B2 set-up (`tank_bench`, three alternating runs) 10.3 /
+/// 11.7 / 11.4 → 8.8 / 8.4 / 9.2 ms, B3 88.9 / 88.2 → 84.3 / 87.8 ms; bitwise equal.
+const GALERKIN_AHEAD: usize = 4;
+
 /// One block's rows of the coarse matrix.
 #[derive(Debug, Clone, Default)]
 struct RowBlock {
@@ -431,6 +438,13 @@ fn galerkin<V: Entry, const D: usize>(
     // `r` of `setup` (checked per axis in debug builds).
     let centre = (0..D).fold(0i64, |k, _| k * width as i64 + r);
     let sum_row = |w: &mut Window, ci: usize| {
+        // The member rows of the aggregate GALERKIN_AHEAD rows on (see `GALERKIN_AHEAD`).
+        if let Some(ahead) = (ci + GALERKIN_AHEAD < nc).then_some(ci + GALERKIN_AHEAD) {
+            for &m in &fine.members[fine.start[ahead]..fine.start[ahead + 1]] {
+                let m = m as usize;
+                prefetch(a.col, a.val, a.row_ptr[m]..a.row_ptr[m + 1]);
+            }
+        }
         let me = coords[ci];
         let base = centre - window_key(&me, width);
         for &i in &fine.members[fine.start[ci]..fine.start[ci + 1]] {
