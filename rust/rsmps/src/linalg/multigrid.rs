@@ -439,7 +439,8 @@ fn galerkin<V: Entry, const D: usize>(
     let centre = (0..D).fold(0i64, |k, _| k * width as i64 + r);
     let sum_row = |w: &mut Window, ci: usize| {
         // The member rows of the aggregate GALERKIN_AHEAD rows on (see `GALERKIN_AHEAD`).
-        if let Some(ahead) = (ci + GALERKIN_AHEAD < nc).then_some(ci + GALERKIN_AHEAD) {
+        let ahead = ci + GALERKIN_AHEAD;
+        if ahead < nc {
             for &m in &fine.members[fine.start[ahead]..fine.start[ahead + 1]] {
                 let m = m as usize;
                 prefetch(a.col, a.val, a.row_ptr[m]..a.row_ptr[m + 1]);
