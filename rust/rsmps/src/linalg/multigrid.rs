@@ -298,31 +298,63 @@ fn coarse_coordinate(t: i32) -> i32 {
 /// Groups the nodes of `fine` into the nodes of `coarse` (numbered in cell order), filling
 /// `fine.agg`, `fine.start`, `fine.members` and `coarse.coords`.
 fn aggregate<const D: usize>(fine: &mut Level<D>, coarse: &mut Level<D>, cell_map: &mut Vec<u32>) {
-    let mut lo = [i32::MAX; D];
-    let mut hi = [i32::MIN; D];
-    for c in &fine.coords {
-        for d in 0..D {
-            let g = coarse_coordinate(c[d]);
-            lo[d] = lo[d].min(g);
-            hi[d] = hi[d].max(g);
-        }
-    }
+    // The aggregates' bounds from the nodes': along an axis all nodes have the same parity
+    // (module docs), on which `coarse_coordinate` is non-decreasing, so two calls per axis
+    // instead of one per node (the per-node loop took 4.4 ms at B3, serial).
+    let (lo_t, hi_t) = fine
+        .coords
+        .par_iter()
+        .fold(
+            || ([i32::MAX; D], [i32::MIN; D]),
+            |(mut lo, mut hi), c| {
+                for d in 0..D {
+                    lo[d] = lo[d].min(c[d]);
+                    hi[d] = hi[d].max(c[d]);
+                }
+                (lo, hi)
+            },
+        )
+        .reduce(
+            || ([i32::MAX; D], [i32::MIN; D]),
+            |(a, b), (c, e)| {
+                (
+                    std::array::from_fn(|d| a[d].min(c[d])),
+                    std::array::from_fn(|d| b[d].max(e[d])),
+                )
+            },
+        );
+    let lo: [i32; D] = std::array::from_fn(|d| coarse_coordinate(lo_t[d]));
+    let hi: [i32; D] = std::array::from_fn(|d| coarse_coordinate(hi_t[d]));
     let mut dims = [1usize; D];
     for d in 0..D {
         dims[d] = ((hi[d] - lo[d]) / 2 + 1) as usize;
     }
     let cells: usize = dims.iter().product();
-    let linear = |c: &[i32; D]| {
-        let mut idx = 0usize;
-        for d in 0..D {
-            idx = idx * dims[d] + ((coarse_coordinate(c[d]) - lo[d]) / 2) as usize;
-        }
-        idx
-    };
+    assert!(
+        cells <= u32::MAX as usize,
+        "multigrid: too many coarse cells"
+    );
+    // Each node's coarse cell, computed once (in `agg`, then replaced by the aggregate's number).
+    fine.agg.resize(fine.coords.len(), 0);
+    fine.agg
+        .par_iter_mut()
+        .zip(&fine.coords)
+        .for_each(|(g, c)| {
+            let mut idx = 0usize;
+            for d in 0..D {
+                debug_assert_eq!(
+                    (c[d] - lo_t[d]) % 2,
+                    0,
+                    "multigrid: mixed parities on an axis"
+                );
+                idx = idx * dims[d] + ((coarse_coordinate(c[d]) - lo[d]) / 2) as usize;
+            }
+            *g = idx as u32;
+        });
     cell_map.clear();
     cell_map.resize(cells, u32::MAX);
-    for c in &fine.coords {
-        cell_map[linear(c)] = 0;
+    for &idx in &fine.agg {
+        cell_map[idx as usize] = 0;
     }
     coarse.coords.clear();
     let mut next = 0u32;
@@ -340,12 +372,8 @@ fn aggregate<const D: usize>(fine: &mut Level<D>, coarse: &mut Level<D>, cell_ma
         }
     }
     let nc = next as usize;
-    fine.agg.resize(fine.coords.len(), 0);
     let map = &*cell_map;
-    fine.agg
-        .par_iter_mut()
-        .zip(&fine.coords)
-        .for_each(|(g, c)| *g = map[linear(c)]);
+    fine.agg.par_iter_mut().for_each(|g| *g = map[*g as usize]);
     // Counting sort of nodes by aggregate.
     fine.start.clear();
     fine.start.resize(nc + 1, 0);
