@@ -15,6 +15,8 @@ pub struct CellGrid<const D: usize> {
     sorted: Vec<u32>,
     cell_of: Vec<u32>,
     counts: Vec<u32>,
+    /// Scratch of [`CellGrid::build`]: per piece of particles, counts and then slots per cell.
+    piece_counts: Vec<u32>,
 }
 
 impl<const D: usize> CellGrid<D> {
@@ -34,6 +36,7 @@ impl<const D: usize> CellGrid<D> {
             sorted: Vec::new(),
             cell_of: Vec::new(),
             counts: vec![0; n_cells],
+            piece_counts: Vec::new(),
         }
     }
 
@@ -94,21 +97,81 @@ impl<const D: usize> CellGrid<D> {
                 };
             });
         self.cell_of = cell_of;
-        if let Some(bad) = self.cell_of.iter().position(|&c| c == sentinel) {
+        // Counting sort by cell, stable (by index within a cell), in `p` pieces of consecutive
+        // particles: each piece counts its cells into its own row of `piece_counts`, the rows
+        // become each piece's first slot per cell, and each piece scatters its particles. The
+        // result is the serial sort's for any `p` (the serial passes took 10 ms at B3).
+        let cells = self.counts.len();
+        let p = rayon::current_num_threads()
+            .clamp(1, 16)
+            .min(n.div_ceil(1 << 14).max(1));
+        let piece = n.div_ceil(p).max(1);
+        let cell_of = &self.cell_of;
+        self.piece_counts.clear();
+        self.piece_counts.resize(p * cells, 0);
+        let bad = self
+            .piece_counts
+            .par_chunks_mut(cells)
+            .enumerate()
+            .filter_map(|(k, count)| {
+                for i in k * piece..((k + 1) * piece).min(n) {
+                    let c = cell_of[i];
+                    if c == sentinel {
+                        return Some(i);
+                    }
+                    count[c as usize] += 1;
+                }
+                None
+            })
+            .min();
+        if let Some(bad) = bad {
             return Err(bad);
         }
-        self.counts.iter_mut().for_each(|c| *c = 0);
-        for &c in &self.cell_of {
-            self.counts[c as usize] += 1;
-        }
+        // Totals per cell, then each piece's first slot in each cell, by blocks of cells.
+        const CELLS: usize = 4096;
+        let pc = &self.piece_counts;
+        self.counts
+            .par_chunks_mut(CELLS)
+            .enumerate()
+            .for_each(|(b, total)| {
+                total.fill(0);
+                for k in 0..p {
+                    let row = &pc[k * cells + b * CELLS..][..total.len()];
+                    for (t, &c) in total.iter_mut().zip(row) {
+                        *t += c;
+                    }
+                }
+            });
         crate::parallel::prefix_sum(&self.counts, &mut self.cell_start);
+        let first = crate::parallel::DisjointSlice::new(&mut self.piece_counts);
+        let start = &self.cell_start;
+        (0..cells.div_ceil(CELLS)).into_par_iter().for_each(|b| {
+            let block = b * CELLS..((b + 1) * CELLS).min(cells);
+            let mut next: Vec<usize> = start[block.clone()].to_vec();
+            for k in 0..p {
+                // SAFETY: blocks of cells cover disjoint ranges of each row.
+                let row = unsafe { first.range(k * cells + block.start..k * cells + block.end) };
+                for (slot, n) in row.iter_mut().zip(next.iter_mut()) {
+                    let c = *slot as usize;
+                    *slot = *n as u32;
+                    *n += c;
+                }
+            }
+        });
         self.sorted.resize(n, 0);
-        self.counts.iter_mut().for_each(|c| *c = 0);
-        for (i, &c) in self.cell_of.iter().enumerate() {
-            let slot = self.cell_start[c as usize] + self.counts[c as usize] as usize;
-            self.sorted[slot] = i as u32;
-            self.counts[c as usize] += 1;
-        }
+        let sorted = crate::parallel::DisjointSlice::new(&mut self.sorted);
+        self.piece_counts
+            .par_chunks_mut(cells)
+            .enumerate()
+            .for_each(|(k, slot)| {
+                for i in k * piece..((k + 1) * piece).min(n) {
+                    let c = cell_of[i] as usize;
+                    // SAFETY: the slots of piece k in cell c follow each other and no other
+                    // piece's, by the offsets above.
+                    unsafe { sorted.range(slot[c] as usize..slot[c] as usize + 1)[0] = i as u32 };
+                    slot[c] += 1;
+                }
+            });
         Ok(())
     }
 
@@ -280,6 +343,49 @@ mod tests {
                 });
                 assert_eq!(marks[a * dims[1] + b], want, "cell ({a}, {b})");
             }
+        }
+    }
+
+    /// The parallel counting sort gives the serial one's order (by cell, then by index), the
+    /// same cell starts, and names the first particle outside the grid, on any pool.
+    #[test]
+    fn build_sorts_by_cell_then_index_on_any_pool() {
+        let h = 0.05;
+        let mut rnd = crate::test_rng::uniform(11);
+        let mut pos: Vec<Vector<3>> = (0..40_000)
+            .map(|_| Vector::<3>::from_fn(|_, _| 0.99 * rnd()))
+            .collect();
+        let (lo, hi) = (Vector::<3>::zeros(), Vector::<3>::repeat(1.0));
+        let reference = |grid: &CellGrid<3>, pos: &[Vector<3>]| {
+            let mut order: Vec<u32> = (0..pos.len() as u32).collect();
+            order.sort_by_key(|&i| {
+                let c = grid.coords(&pos[i as usize]).unwrap();
+                (grid.linear(c), i)
+            });
+            order
+        };
+        for threads in [1, 3] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            let mut grid = CellGrid::new(lo, hi, h);
+            pool.install(|| grid.build(&pos)).unwrap();
+            assert_eq!(
+                grid.cell_order(),
+                reference(&grid, &pos),
+                "{threads} threads"
+            );
+            for (c, w) in grid.cell_start.windows(2).enumerate() {
+                assert!(grid.sorted[w[0]..w[1]]
+                    .iter()
+                    .all(|&i| grid.cell_of[i as usize] as usize == c));
+            }
+            pos[21_000][1] = 1.5;
+            pos[35_000][0] = -0.1;
+            assert_eq!(pool.install(|| grid.build(&pos)), Err(21_000));
+            pos[21_000][1] = 0.5;
+            pos[35_000][0] = 0.5;
         }
     }
 }
