@@ -146,15 +146,14 @@ impl<const D: usize> CellGrid<D> {
         let first = crate::parallel::DisjointSlice::new(&mut self.piece_counts);
         let start = &self.cell_start;
         (0..cells.div_ceil(CELLS)).into_par_iter().for_each(|b| {
-            let block = b * CELLS..((b + 1) * CELLS).min(cells);
-            let mut next: Vec<usize> = start[block.clone()].to_vec();
-            for k in 0..p {
-                // SAFETY: blocks of cells cover disjoint ranges of each row.
-                let row = unsafe { first.range(k * cells + block.start..k * cells + block.end) };
-                for (slot, n) in row.iter_mut().zip(next.iter_mut()) {
-                    let c = *slot as usize;
-                    *slot = *n as u32;
-                    *n += c;
+            for c in b * CELLS..((b + 1) * CELLS).min(cells) {
+                let mut next = start[c];
+                for k in 0..p {
+                    // SAFETY: blocks of cells cover disjoint entries of each row.
+                    let slot = unsafe { &mut first.range(k * cells + c..k * cells + c + 1)[0] };
+                    let count = *slot as usize;
+                    *slot = next as u32;
+                    next += count;
                 }
             }
         });
