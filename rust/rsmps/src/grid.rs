@@ -194,24 +194,37 @@ impl<const D: usize> CellGrid<D> {
             if !pick(j) {
                 continue;
             }
-            let mut c = [0usize; D];
-            let mut rest = cell as usize;
-            for d in (0..D).rev() {
-                c[d] = rest % self.dims[d];
-                rest /= self.dims[d];
-            }
-            for_each_offset::<D>(1, |k| {
-                let mut cc = [0usize; D];
-                for d in 0..D {
-                    let v = c[d] as i64 + k[d];
-                    if v < 0 || v >= self.dims[d] as i64 {
-                        return;
-                    }
-                    cc[d] = v as usize;
-                }
-                out[self.linear(cc)] = true;
-            });
+            self.for_each_cell_near(self.unlinear(cell as usize), 1, |c| out[c] = true);
         }
+    }
+
+    /// The cell coordinates of a linear cell index.
+    #[inline]
+    fn unlinear(&self, cell: usize) -> [usize; D] {
+        let mut c = [0usize; D];
+        let mut rest = cell;
+        for d in (0..D).rev() {
+            c[d] = rest % self.dims[d];
+            rest /= self.dims[d];
+        }
+        c
+    }
+
+    /// Calls `f(cell)` for the linear index of every cell of the grid within `reach` cells of
+    /// the cell `c` along each axis, in cell order.
+    #[inline]
+    fn for_each_cell_near(&self, c: [usize; D], reach: usize, mut f: impl FnMut(usize)) {
+        for_each_offset::<D>(reach as i64, |k| {
+            let mut cc = [0usize; D];
+            for d in 0..D {
+                let v = c[d] as i64 + k[d];
+                if v < 0 || v >= self.dims[d] as i64 {
+                    return;
+                }
+                cc[d] = v as usize;
+            }
+            f(self.linear(cc));
+        });
     }
 
     /// Calls `f(run)` for the particles of the cells within one cell of cell `cell` (a linear
@@ -220,12 +233,7 @@ impl<const D: usize> CellGrid<D> {
     /// particles in exactly the order of [`for_each_near`](Self::for_each_near) with reach 1.
     #[inline]
     pub fn for_each_near_run(&self, cell: usize, mut f: impl FnMut(&[u32])) {
-        let mut c = [0usize; D];
-        let mut rest = cell;
-        for d in (0..D).rev() {
-            c[d] = rest % self.dims[d];
-            rest /= self.dims[d];
-        }
+        let c = self.unlinear(cell);
         let last = D - 1;
         let lo = c[last].saturating_sub(1);
         let hi = (c[last] + 1).min(self.dims[last] - 1);
@@ -253,16 +261,7 @@ impl<const D: usize> CellGrid<D> {
     #[inline]
     pub fn for_each_near(&self, x: &Vector<D>, reach: usize, mut f: impl FnMut(usize)) {
         let Some(c) = self.coords(x) else { return };
-        for_each_offset::<D>(reach as i64, |k| {
-            let mut cc = [0usize; D];
-            for d in 0..D {
-                let v = c[d] as i64 + k[d];
-                if v < 0 || v >= self.dims[d] as i64 {
-                    return;
-                }
-                cc[d] = v as usize;
-            }
-            let cell = self.linear(cc);
+        self.for_each_cell_near(c, reach, |cell| {
             for &j in &self.sorted[self.cell_start[cell]..self.cell_start[cell + 1]] {
                 f(j as usize);
             }
