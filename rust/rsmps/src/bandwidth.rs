@@ -3,11 +3,12 @@
 //! read as a fraction of what the machine's memory delivers.
 //!
 //! Bytes are counted as STREAM counts them: the triad moves `3 × 8` bytes per element (two
-//! reads, one write; the write-allocate read is not counted). The CSR product `y = A x` moves
-//! `nnz × (4 + 8)` bytes of column indices and values, `(n + 1) × 8` of row pointers and
-//! `2 × n × 8` of `x` and `y` (each `x` counted once: the gathers hit the cache).
+//! reads, one write; the write-allocate read is not counted). The product `y = A x` by the
+//! upper triangle moves its entries' column indices and values (`4 + 8` bytes each), the row
+//! pointers and the diagonal, `x` once (the gathers hit the cache) and `y` twice (written as
+//! zeros, then summed): [`crate::linalg::upper::UpperCsr::product_bytes`].
 
-use crate::linalg::CsrMatrix;
+use crate::linalg::upper::UpperCsr;
 use rayon::prelude::*;
 use std::time::Instant;
 
@@ -60,21 +61,15 @@ pub fn triad(len: usize, repeats: usize) -> Rate {
     }
 }
 
-/// Bytes one product `y = A x` moves (see the module docs).
-pub fn matvec_bytes(a: &CsrMatrix) -> f64 {
-    let (n, nnz) = (a.n() as f64, a.nnz() as f64);
-    nnz * (4 + a.value_bytes()) as f64 + (n + 1.0) * 8.0 + 2.0 * n * 8.0
-}
-
 /// The product `y = A x` of the solver, best of `repeats`.
-pub fn matvec(a: &CsrMatrix, repeats: usize) -> Rate {
+pub fn matvec(a: &UpperCsr, repeats: usize) -> Rate {
     let n = a.n();
     let x: Vec<f64> = (0..n).map(|i| 1.0 + (i % 7) as f64).collect();
     let mut y = vec![0.0; n];
     let seconds = best(repeats, || a.mul(&x, &mut y));
     std::hint::black_box(&y);
     Rate {
-        bytes: matvec_bytes(a),
+        bytes: a.product_bytes(),
         seconds,
     }
 }

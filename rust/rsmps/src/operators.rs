@@ -82,9 +82,10 @@ pub fn number_density<const D: usize>(p: Particles<D>, re: f64, out: &mut [f64])
 /// Number density (as [`number_density`], radius `re`) and the velocity divergence (as
 /// [`divergence`], radius `re_div` with its `n0_div`) at every non-dummy particle, in one pass
 /// over the neighbours: the step needs both at the same positions `r*`. Bitwise equal to the two
-/// separate operators. The same pass counts into `with_pressure` the neighbours within `re_count`
-/// that carry a pressure (fluid and wall; 0 at dummies): the pressure equation's rows, assembled
-/// at the same positions, have at most that many off-diagonal entries.
+/// separate operators. The same pass counts into `with_pressure[i]` the neighbours within
+/// `re_count` that carry a pressure (fluid and wall; 0 at dummies), and of them those after `i`
+/// in particle order: the pressure equation's rows, assembled at the same positions, have at
+/// most that many off-diagonal entries, and that many right of the diagonal.
 #[allow(clippy::too_many_arguments)]
 pub fn number_density_and_divergence<const D: usize>(
     p: Particles<D>,
@@ -93,7 +94,7 @@ pub fn number_density_and_divergence<const D: usize>(
     velocity: &[Vector<D>],
     density: &mut [f64],
     div: &mut [f64],
-    with_pressure: &mut [u32],
+    with_pressure: &mut [[u32; 2]],
 ) {
     let c = D as f64 / n0_div;
     let (re2, rd2, rc2) = (re * re, re_div * re_div, re_count * re_count);
@@ -103,7 +104,7 @@ pub fn number_density_and_divergence<const D: usize>(
         .zip(with_pressure.par_iter_mut())
         .enumerate()
         .for_each(|(i, ((n, dv), np))| {
-            let (mut sn, mut sd, mut count) = (0.0, 0.0, 0);
+            let (mut sn, mut sd, mut count, mut after) = (0.0, 0.0, 0, 0);
             if p.kind[i].has_pressure() {
                 let ui = velocity[i];
                 p.for_each_within(i, re.max(re_div).max(re_count), all, |j, d, r| {
@@ -117,12 +118,14 @@ pub fn number_density_and_divergence<const D: usize>(
                         let wd = if re_div == re { w } else { weight(r, re_div) };
                         sd += (velocity[j] - ui).dot(&d) / (r * r) * wd;
                     }
-                    count += (r2 < rc2 && p.kind[j].has_pressure()) as u32;
+                    let counted = (r2 < rc2 && p.kind[j].has_pressure()) as u32;
+                    count += counted;
+                    after += counted * (j > i) as u32;
                 });
             }
             *n = sn;
             *dv = sd * c;
-            *np = count;
+            *np = [count, after];
         });
 }
 
@@ -269,16 +272,18 @@ pub(crate) mod tests {
             number_density(p, rn, &mut n1);
             divergence(p, rd, 1.7, &u, &mut d1);
             let (mut n2, mut d2) = (vec![1.0; pos.len()], vec![1.0; pos.len()]);
-            let mut count = vec![7; pos.len()];
+            let mut count = vec![[7; 2]; pos.len()];
             let rc = 0.95 * re;
             number_density_and_divergence(p, (rn, rd, rc), 1.7, &u, &mut n2, &mut d2, &mut count);
             assert!(n1.iter().zip(&n2).all(|(a, b)| a.to_bits() == b.to_bits()));
             assert!(d1.iter().zip(&d2).all(|(a, b)| a.to_bits() == b.to_bits()));
             for (i, &c) in count.iter().enumerate() {
-                let want = (0..pos.len())
-                    .filter(|&j| j != i && (pos[j] - pos[i]).norm() < rc)
-                    .count();
-                assert_eq!(c as usize, want, "particle {i}");
+                let within = |j: usize| j != i && (pos[j] - pos[i]).norm() < rc;
+                let want = [
+                    (0..pos.len()).filter(|&j| within(j)).count(),
+                    (i + 1..pos.len()).filter(|&j| within(j)).count(),
+                ];
+                assert_eq!(c.map(|c| c as usize), want, "particle {i}");
             }
         }
         let mut checked = 0;

@@ -14,7 +14,9 @@
 
 use crate::kernel::weight;
 use crate::linalg::csr::{pad_row, padded_len};
-use crate::linalg::CsrMatrix;
+use crate::linalg::multigrid::Stored;
+use crate::linalg::upper::pad_upper_row;
+use crate::linalg::SymmetricMatrix;
 use crate::operators::{with_pressure, Particles};
 use crate::parallel::{prefix_sum, DisjointSlice};
 use crate::particles::Kind;
@@ -48,7 +50,7 @@ pub struct PressureSystem<const D: usize> {
     pub row_of: Vec<u32>,
     /// row → particle.
     pub unknowns: Vec<u32>,
-    pub matrix: CsrMatrix,
+    pub matrix: SymmetricMatrix,
     pub rhs: Vec<f64>,
     /// Solution (and warm-start guess), Pa.
     pub x: Vec<f64>,
@@ -80,7 +82,7 @@ impl<const D: usize> PressureSystem<D> {
         &mut self,
         p: Particles<D>,
         surface: &[bool],
-        bound: &[u32],
+        bound: &[[u32; 2]],
         number_density: &[f64],
         divergence: &[f64],
         previous: &[f64],
@@ -103,33 +105,37 @@ impl<const D: usize> PressureSystem<D> {
         }
         let rows = self.unknowns.len();
         let (row_of, unknowns) = (&self.row_of, &self.unknowns);
-        // Row lengths from the bound: the diagonal and every neighbour carrying a pressure,
-        // stored padded (see `csr::ROW_MULTIPLE`); the neighbours on the free surface leave
-        // explicit zeros behind. A pass of its own that counted the unknowns among the
-        // neighbours cost 3 ms per step at B2, the zeros (rows next to the surface) 1–2 % more
-        // entries.
+        // Row lengths from the bounds: the diagonal and every neighbour carrying a pressure in
+        // the full rows, the neighbours after the particle in the upper triangle, stored padded
+        // (see `csr::ROW_MULTIPLE`); the neighbours on the free surface leave explicit zeros
+        // behind. A pass of its own that counted the unknowns among the neighbours cost 3 ms per
+        // step at B2, the zeros (rows next to the surface) 1–2 % more entries.
         self.counts.resize(rows, 0);
         self.grounded.resize(rows, false);
         self.rhs.resize(rows, 0.0);
         self.counts
             .par_iter_mut()
             .zip(unknowns.par_iter())
-            .for_each(|(c, &i)| *c = padded_len(1 + bound[i as usize] as usize) as u32);
-        prefix_sum(&self.counts, &mut self.matrix.row_ptr);
-        let nnz = self.matrix.row_ptr[rows];
-        self.matrix.col.resize(nnz, 0);
-        self.matrix.val.resize(nnz, 0.0);
+            .for_each(|(c, &i)| *c = padded_len(1 + bound[i as usize][0] as usize) as u32);
+        let SymmetricMatrix { upper, rows: full } = &mut self.matrix;
+        prefix_sum(&self.counts, &mut full.row_ptr);
+        let nnz = full.row_ptr[rows];
+        full.col.resize(nnz, 0);
+        full.val.resize(nnz, 0.0);
+        upper.reserve(rows, |r| bound[unknowns[r] as usize][1] as usize);
         self.x.resize(rows, 0.0);
         self.coords.resize(rows, [0; D]);
-        let cols = DisjointSlice::new(&mut self.matrix.col);
-        let vals = DisjointSlice::new(&mut self.matrix.val);
-        let row_ptr = &self.matrix.row_ptr;
+        let cols = DisjointSlice::new(&mut full.col);
+        let vals = DisjointSlice::new(&mut full.val);
+        let row_ptr = &full.row_ptr;
+        let up = upper.rows_mut();
         let c = k.laplacian;
         let src_div = (1.0 - k.gamma) * k.density / k.time_step;
         let src_n = k.gamma * k.density / (k.time_step * k.time_step);
-        // Entries (diagonal first, then the padding), whether the row touches a surface
-        // particle, right-hand side, warm start, lattice coordinates.
-        self.entries = self
+        // Entries (diagonal first, then the padding) in both forms, whether the row touches a
+        // surface particle, right-hand side, warm start, lattice coordinates; the largest
+        // `j − i` of the upper triangle.
+        let (entries, band) = self
             .rhs
             .par_iter_mut()
             .zip(self.x.par_iter_mut())
@@ -138,28 +144,36 @@ impl<const D: usize> PressureSystem<D> {
             .enumerate()
             .map(|(r, (((rhs, x), coord), grounded))| {
                 let i = unknowns[r] as usize;
-                // SAFETY: rows are disjoint ranges of row_ptr.
-                let (oc, ov) = unsafe {
+                // SAFETY: rows are disjoint ranges of row_ptr, and each is written once.
+                let (oc, ov, (uc, uv, ud)) = unsafe {
                     (
                         cols.range(row_ptr[r]..row_ptr[r + 1]),
                         vals.range(row_ptr[r]..row_ptr[r + 1]),
+                        up.row(r),
                     )
                 };
                 oc[0] = r as u32;
-                let (mut diag, mut e, mut g) = (0.0, 1, false);
+                let (mut diag, mut e, mut eu, mut g) = (0.0, 1, 0, false);
                 p.for_each_within(i, k.re, with_pressure, |j, _, dist| {
                     let w = c * weight(dist, k.re);
                     diag += w;
-                    if row_of[j] != u32::MAX {
-                        oc[e] = row_of[j];
-                        ov[e] = -w;
+                    let rj = row_of[j];
+                    if rj != u32::MAX {
+                        oc[e] = rj;
+                        ov[e] = -w as Stored;
                         e += 1;
+                        if rj as usize > r {
+                            (uc[eu], uv[eu]) = (rj, -w);
+                            eu += 1;
+                        }
                     } else {
                         g = true;
                     }
                 });
-                ov[0] = diag;
+                ov[0] = diag as Stored;
+                *ud = diag;
                 pad_row(oc, ov, e);
+                let band = pad_upper_row(r, uc, uv, eu);
                 *grounded = g;
                 let source = src_div * divergence[i] - src_n * (number_density[i] - k.n0) / k.n0;
                 *rhs = -source;
@@ -170,9 +184,11 @@ impl<const D: usize> PressureSystem<D> {
                     let c = ((xi[d] - origin[d]) / l0).floor().clamp(0.0, n - 1.0);
                     coord[d] = (2.0 * c - (n - 1.0)) as i32;
                 }
-                e
+                (e, band)
             })
-            .sum();
+            .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1.max(b.1)));
+        self.entries = entries;
+        upper.set_band(band);
         self.treat_enclosed(k, previous);
     }
 
@@ -193,7 +209,7 @@ impl<const D: usize> PressureSystem<D> {
         // slice is borrowed exclusively for the sweeps.
         let g: &[AtomicBool] =
             unsafe { &*(self.grounded.as_mut_slice() as *mut [bool] as *const [AtomicBool]) };
-        let a = &self.matrix;
+        let a = &self.matrix.rows;
         let visit = |r: usize| -> bool {
             if g[r].load(Ordering::Relaxed) {
                 return false;
@@ -232,10 +248,14 @@ impl<const D: usize> PressureSystem<D> {
             return;
         }
         let kappa = k.density * k.compressibility / (k.time_step * k.time_step);
+        let SymmetricMatrix { upper, rows: full } = &mut self.matrix;
+        let diag = upper.rows_mut();
         for r in 0..rows {
             if !self.grounded[r] {
-                let d = self.matrix.row_ptr[r];
-                self.matrix.val[d] += kappa;
+                // SAFETY: one row at a time.
+                let d = unsafe { diag.row(r).2 };
+                *d += kappa;
+                full.val[full.row_ptr[r]] = *d as Stored;
                 self.rhs[r] += kappa * previous[self.unknowns[r] as usize];
             }
         }
@@ -253,19 +273,23 @@ mod tests {
         let mut rnd = crate::test_rng::uniform(seed);
         let pts: Vec<[f64; 3]> = (0..n).map(|_| [rnd(), rnd(), rnd()]).collect();
         let mut sys = PressureSystem::<3>::default();
-        sys.matrix.row_ptr.push(0);
-        for (i, a) in pts.iter().enumerate() {
-            sys.matrix.col.push(i as u32);
-            sys.matrix.val.push(1.0);
-            for (j, b) in pts.iter().enumerate() {
-                let d2: f64 = (0..3).map(|d| (a[d] - b[d]).powi(2)).sum();
+        let mut a = crate::linalg::CsrMatrix::<f64> {
+            row_ptr: vec![0],
+            ..Default::default()
+        };
+        for (i, p) in pts.iter().enumerate() {
+            a.col.push(i as u32);
+            a.val.push(1.0);
+            for (j, q) in pts.iter().enumerate() {
+                let d2: f64 = (0..3).map(|d| (p[d] - q[d]).powi(2)).sum();
                 if j != i && d2 < radius * radius {
-                    sys.matrix.col.push(j as u32);
-                    sys.matrix.val.push(-0.1);
+                    a.col.push(j as u32);
+                    a.val.push(-0.1);
                 }
             }
-            sys.matrix.row_ptr.push(sys.matrix.col.len());
+            a.row_ptr.push(a.col.len());
         }
+        sys.matrix = SymmetricMatrix::from_full(&a);
         sys.unknowns = (0..n as u32).collect();
         sys.rhs = vec![0.0; n];
         sys.grounded = vec![false; n];
@@ -280,7 +304,7 @@ mod tests {
         let mut seen = sys.grounded.clone();
         let mut queue: Vec<usize> = (0..seen.len()).filter(|&r| seen[r]).collect();
         while let Some(r) = queue.pop() {
-            for &j in &sys.matrix.row(r).0[1..] {
+            for &j in &sys.matrix.rows.row(r).0[1..] {
                 if !seen[j as usize] {
                     seen[j as usize] = true;
                     queue.push(j as usize);
@@ -327,7 +351,10 @@ mod tests {
                 assert_eq!(s.enclosed, enclosed);
                 let kappa = 1000.0 * 1e-7 / 1e-4;
                 for r in 0..want.len() {
-                    let (diag, rhs) = (s.matrix.val[s.matrix.row_ptr[r]], s.rhs[r]);
+                    let (diag, rhs) = (s.matrix.upper.diagonal()[r], s.rhs[r]);
+                    let stored = s.matrix.rows.val[s.matrix.rows.row_ptr[r]];
+                    let want_diag = if want[r] { 1.0 } else { 1.0 + kappa };
+                    assert_eq!(stored, want_diag as Stored);
                     if want[r] {
                         assert_eq!((diag, rhs), (1.0, 0.0));
                     } else {

@@ -45,9 +45,9 @@ pub struct Simulation<const D: usize> {
     /// Velocity divergence of u* at fluid and wall particles, 1/s (the PPE's source), step
     /// scratch.
     pub(crate) divergence: Vec<f64>,
-    /// Neighbours carrying a pressure within the Laplacian radius at `r*` (step scratch: the
-    /// bound on the pressure equation's row lengths).
-    pub(crate) pressure_neighbors: Vec<u32>,
+    /// Neighbours carrying a pressure within the Laplacian radius at `r*`, all and those after
+    /// the particle (step scratch: the bounds on the pressure equation's row lengths).
+    pub(crate) pressure_neighbors: Vec<[u32; 2]>,
     pub(crate) surface: Vec<bool>,
     /// For each dummy particle the wall particle whose pressure it carries (`u32::MAX` for
     /// fluid and wall particles, and for a dummy with no wall particle near it).
@@ -213,7 +213,7 @@ impl<const D: usize> Simulation<D> {
             pressure: vec![0.0; n],
             number_density: vec![0.0; n],
             divergence: vec![0.0; n],
-            pressure_neighbors: vec![0; n],
+            pressure_neighbors: vec![[0; 2]; n],
             surface: vec![false; n],
             wall_of,
             near_solid,
@@ -545,15 +545,16 @@ impl<const D: usize> Simulation<D> {
     /// Rows of each multigrid level and stored entries of each matrix (level 0: the pressure
     /// matrix) at the last step.
     pub fn multigrid_levels(&self) -> (Vec<usize>, Vec<usize>) {
-        let mut nnz = vec![self.system.matrix.nnz()];
+        let mut nnz = vec![self.system.matrix.rows.nnz()];
         nnz.extend(self.multigrid.coarse_nnz());
         (self.multigrid.level_sizes(), nnz)
     }
 
-    /// Rate of the product `y = A x` with the pressure matrix of the last step (best of
-    /// `repeats`; an empty rate before the first step), for the benchmark's roofline.
+    /// Rate of the PCG's product `y = A x` with the pressure matrix of the last step, by its
+    /// upper triangle (best of `repeats`; an empty rate before the first step), for the
+    /// benchmark's roofline.
     pub fn matvec_rate(&self, repeats: usize) -> crate::bandwidth::Rate {
-        crate::bandwidth::matvec(&self.system.matrix, repeats)
+        crate::bandwidth::matvec(&self.system.matrix.upper, repeats)
     }
 
     /// Seconds of one application of the preconditioner to the last step's right-hand side

@@ -123,7 +123,7 @@ impl<const D: usize> Simulation<D> {
         };
         let n = self.positions.len();
         self.divergence.resize(n, 0.0);
-        self.pressure_neighbors.resize(n, 0);
+        self.pressure_neighbors.resize(n, [0; 2]);
         operators::number_density_and_divergence(
             p,
             (
@@ -532,5 +532,52 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The assembly writes the pressure matrix twice, in full rows (`f32`) and by its upper
+    /// triangle (`f64`): both hold the same matrix, on a disordered 2D block of fluid (its edge
+    /// the free surface).
+    #[test]
+    fn both_forms_of_the_pressure_matrix_agree() {
+        let l0 = 0.01;
+        let mut rnd = crate::test_rng::uniform(5);
+        let pos: Vec<Vector<2>> = (0..400)
+            .map(|k| {
+                let jitter = Vector::<2>::new(rnd() - 0.5, rnd() - 0.5) * 0.3 * l0;
+                Vector::<2>::new((k % 20) as f64 * l0, (k / 20) as f64 * l0) + jitter
+            })
+            .collect();
+        let n = pos.len();
+        let params = Params::new(l0, 1e-4, Vector::<2>::new(0.0, -9.81));
+        let (lo, hi) = (Vector::<2>::repeat(-0.1), Vector::<2>::repeat(0.3));
+        let kind = vec![Kind::Fluid; n];
+        let mut sim =
+            Simulation::new(params, pos, vec![Vector::<2>::zeros(); n], kind, lo, hi).unwrap();
+        sim.step().unwrap();
+        let m = &sim.system.matrix;
+        assert!(m.n() > 100, "unknowns {}", m.n());
+        let mut upper_entries = 0;
+        for r in 0..m.n() {
+            let (c, v) = m.rows.row(r);
+            assert_eq!((c[0] as usize, v[0]), (r, m.upper.diagonal()[r] as f32));
+            let mut want: Vec<(u32, f32)> = c
+                .iter()
+                .zip(v)
+                .filter(|(&j, &x)| j as usize > r && x != 0.0)
+                .map(|(&j, &x)| (j, x))
+                .collect();
+            let (uc, uv) = m.upper.row(r);
+            let mut got: Vec<(u32, f32)> = uc
+                .iter()
+                .zip(uv)
+                .filter(|(_, &x)| x != 0.0)
+                .map(|(&j, &x)| (j, x as f32))
+                .collect();
+            want.sort_by_key(|e| e.0);
+            got.sort_by_key(|e| e.0);
+            assert_eq!(got, want, "row {r}");
+            upper_entries += got.len();
+        }
+        assert!(upper_entries > 2 * m.n(), "{upper_entries} entries");
     }
 }

@@ -70,7 +70,7 @@ pub fn each_row_scalar<V: Copy + Into<f64>>(
 /// 20.9 ms, solve 0.66 / 0.79 / 0.88 → 0.61 / 0.56 / 0.56 s per step; B2 solve 69.0 / 58.6 /
 /// 62.3 → 53.1 / 53.4 / 60.8 ms (in a slow hour of the machine). 256 to 2,048 entries ahead
 /// measured alike. Bitwise the same sums.
-const PREFETCH_AHEAD: usize = 512;
+pub const PREFETCH_AHEAD: usize = 512;
 
 /// Prefetches into L1 the columns and values of the entries `range` of a matrix in compressed
 /// rows (clipped to the arrays), a cache line of columns (16 entries) at a time with its values.

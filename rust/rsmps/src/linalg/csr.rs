@@ -6,13 +6,15 @@ use rayon::prelude::*;
 
 /// A stored matrix value: products and sums are carried out in `f64` whatever the storage.
 ///
-/// The pressure matrix is `f64`. `f32` storage halves the bytes of a value (a product moves 8
-/// instead of 12 bytes per entry, the bulk of the PCG's memory traffic), but as the PCG's
-/// operator it raises the round-off that the flow's chaos amplifies from 1e-16 to 6e-8: the
-/// seed's mirror-image cases 2 and 4 (l0 = 20 mm) then differ by 4.9/18.9/7.1 % of the peak at
-/// B1/B2/B3 within 1.5 periods, against 0.13/0.15/0.00 % in `f64`. The multigrid
-/// preconditioner stores its copies in `f32` (see [`crate::linalg::multigrid`]): there the
-/// rounding changes the path of the iteration, not the system it converges to.
+/// The PCG's operator (the pressure matrix by its upper triangle, [`crate::linalg::upper`]) is
+/// `f64`. `f32` storage halves the bytes of a value (a product moves 8 instead of 12 bytes per
+/// entry, the bulk of the PCG's memory traffic), but as the PCG's operator it raises the
+/// round-off that the flow's chaos amplifies from 1e-16 to 6e-8: the seed's mirror-image cases
+/// 2 and 4 (l0 = 20 mm) then differ by 4.9/18.9/7.1 % of the peak at B1/B2/B3 within 1.5
+/// periods, against 0.13/0.15/0.00 % in `f64`. The multigrid preconditioner's matrices (the
+/// pressure matrix's full rows and the coarse levels) are `f32` (see
+/// [`crate::linalg::multigrid`]): there the rounding changes the path of the iteration, not the
+/// system it converges to.
 pub trait Entry: Copy + Default + Send + Sync + Into<f64> + Lanes + 'static {
     /// The nearest stored value.
     fn from_f64(v: f64) -> Self;
@@ -59,7 +61,7 @@ pub fn pad_row<V: Entry>(cols: &mut [u32], vals: &mut [V], len: usize) {
 
 /// A borrowed matrix in compressed rows: row `i` holds `col[row_ptr[i]..row_ptr[i+1]]`, its
 /// values `val[..]` at the same positions. A view may pair one matrix's structure with values
-/// stored elsewhere (the multigrid's `f32` copy of the pressure matrix).
+/// stored elsewhere.
 #[derive(Debug, Clone, Copy)]
 pub struct Csr<'a, V> {
     pub row_ptr: &'a [usize],
@@ -93,11 +95,6 @@ impl<V: Entry> CsrMatrix<V> {
         self.col.len()
     }
 
-    /// Bytes of one stored value.
-    pub fn value_bytes(&self) -> usize {
-        std::mem::size_of::<V>()
-    }
-
     /// The entries of row `i`.
     #[inline(always)]
     pub fn row(&self, i: usize) -> (&[u32], &[V]) {
@@ -107,11 +104,6 @@ impl<V: Entry> CsrMatrix<V> {
     /// `y = A x` (see [`Csr::mul`]).
     pub fn mul(&self, x: &[f64], y: &mut [f64]) {
         self.view().mul(x, y)
-    }
-
-    /// `y = A x` and `xᵀ y` (see [`Csr::mul_dot`]).
-    pub fn mul_dot(&self, x: &[f64], y: &mut [f64], partials: &mut Vec<f64>) -> f64 {
-        self.view().mul_dot(x, y, partials)
     }
 
     /// The diagonal entries (see [`Csr::diagonal`]).
@@ -174,26 +166,6 @@ impl<'a, V: Entry> Csr<'a, V> {
         self.for_row_chunks(y, |o, yc| {
             self.each_row(o..o + yc.len(), x, |i, t| yc[i - o] = t);
         });
-    }
-
-    /// `y = A x` and returns `xᵀ y`, the sum taken over [`CHUNK`]-row pieces combined in order
-    /// (bitwise what [`crate::parallel::dot`] gives for the same vectors).
-    pub fn mul_dot(&self, x: &[f64], y: &mut [f64], partials: &mut Vec<f64>) -> f64 {
-        assert_eq!(x.len(), self.n(), "mul_dot: x length");
-        assert_eq!(y.len(), self.n(), "mul_dot: y length");
-        y.par_chunks_mut(CHUNK)
-            .enumerate()
-            .map(|(c, yc)| {
-                let o = c * CHUNK;
-                let mut s = 0.0;
-                self.each_row(o..o + yc.len(), x, |i, t| {
-                    yc[i - o] = t;
-                    s += x[i] * t;
-                });
-                s
-            })
-            .collect_into_vec(partials);
-        partials.iter().sum()
     }
 
     /// The residual `r = b − A x`.

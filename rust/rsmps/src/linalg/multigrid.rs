@@ -19,6 +19,7 @@ use super::chunk_sums::prefetch;
 use super::csr::{pad_row, padded_len, Csr, CsrMatrix, Entry};
 use super::dense::Cholesky;
 use super::pcg::Preconditioner;
+use super::symmetric::SymmetricMatrix;
 use crate::parallel::dot;
 use rayon::prelude::*;
 
@@ -61,17 +62,18 @@ impl Default for MultigridParams {
     }
 }
 
-/// Storage of the preconditioner's matrices: its own coarse levels and its copy of the fine
-/// values. `f32` halves the bytes of a value against the pressure matrix's `f64`, and two of the
-/// three passes over the fine matrix in one PCG iteration are the V-cycle's. The rounding (6e-8
-/// relative) perturbs the preconditioner only: the V-cycle stays symmetric positive definite
-/// (a rounded symmetric matrix is symmetric), the PCG's operator, residual and stopping test stay
-/// in `f64`, so the solve still converges to the same tolerance of the `f64` system.
+/// Storage of the preconditioner's matrices: its own coarse levels and the system's full rows
+/// ([`SymmetricMatrix::rows`]). `f32` halves the bytes of a value against the `f64` of the PCG's
+/// operator (the system's upper triangle), and two of the three passes over the fine matrix in
+/// one PCG iteration are the V-cycle's. The rounding (6e-8 relative) perturbs the preconditioner
+/// only: the V-cycle stays symmetric positive definite (a rounded symmetric matrix is
+/// symmetric), the PCG's operator, residual and stopping test stay in `f64`, so the solve still
+/// converges to the same tolerance of the `f64` system.
 pub type Stored = f32;
 
 #[derive(Debug, Clone, Default)]
 struct Level<const D: usize> {
-    /// This level's matrix (level 0 uses the caller's structure with `Multigrid::fine_val`).
+    /// This level's matrix (level 0 uses the system's full rows).
     a: CsrMatrix<Stored>,
     inv_diag: Vec<f64>,
     /// Doubled signed offsets from the centre (see the module docs).
@@ -102,8 +104,6 @@ struct Level<const D: usize> {
 pub struct Multigrid<const D: usize> {
     params: MultigridParams,
     levels: Vec<Level<D>>,
-    /// The fine matrix's values in [`Stored`] precision, at the caller's `col` positions.
-    fine_val: Vec<Stored>,
     n_levels: usize,
     cell_map: Vec<u32>,
     dense: Vec<f64>,
@@ -129,10 +129,12 @@ impl<const D: usize> Multigrid<D> {
         (1..self.n_levels).map(|k| self.levels[k].a.nnz()).collect()
     }
 
-    /// Builds the hierarchy for `a` whose unknown `i` has lattice coordinates `coords[i]`
-    /// (doubled signed offsets from the centre, see the module docs). `reach` bounds the coupling
-    /// distance of `a` in lattice units (the Laplacian radius / l0).
-    pub fn setup(&mut self, a: &CsrMatrix, coords: &[[i32; D]], reach: f64) {
+    /// Builds the hierarchy for the system's matrix `sys` (from its full rows; the inverse
+    /// diagonal from its upper triangle's `f64` diagonal) whose unknown `i` has lattice
+    /// coordinates `coords[i]` (doubled signed offsets from the centre, see the module docs).
+    /// `reach` bounds the coupling distance in lattice units (the Laplacian radius / l0).
+    pub fn setup(&mut self, sys: &SymmetricMatrix, coords: &[[i32; D]], reach: f64) {
+        let a = &sys.rows;
         assert_eq!(coords.len(), a.n(), "multigrid: one coordinate per unknown");
         if self.levels.is_empty() {
             self.levels.push(Level::default());
@@ -141,7 +143,9 @@ impl<const D: usize> Multigrid<D> {
             let l0 = &mut self.levels[0];
             l0.coords.clear();
             l0.coords.extend_from_slice(coords);
-            stored_copy_and_inverse_diagonal(a, &mut self.fine_val, &mut l0.inv_diag);
+            l0.inv_diag.clear();
+            l0.inv_diag.extend_from_slice(sys.upper.diagonal());
+            invert(&mut l0.inv_diag);
             for v in [&mut l0.x, &mut l0.r] {
                 v.resize(a.n(), 0.0);
             }
@@ -166,11 +170,8 @@ impl<const D: usize> Multigrid<D> {
             aggregate(fine, coarse, &mut self.cell_map);
             window_keys(fine, &coarse.coords, r);
             let mut blocks = std::mem::take(&mut coarse.blocks);
-            if k == 0 {
-                galerkin(a.view(), fine, coarse, &mut blocks, r);
-            } else {
-                galerkin(fine.a.view(), fine, coarse, &mut blocks, r);
-            }
+            let m = if k == 0 { a.view() } else { fine.a.view() };
+            galerkin(m, fine, coarse, &mut blocks, r);
             coarse.blocks = blocks;
             let nc = coarse.coords.len();
             coarse.a.diagonal(&mut coarse.inv_diag);
@@ -192,16 +193,16 @@ impl<const D: usize> Multigrid<D> {
         }
         self.n_levels = k + 1;
         // Dense factor of the coarsest level.
-        let m = if k == 0 {
-            fine_view(a, &self.fine_val)
-        } else {
-            self.levels[k].a.view()
-        };
-        let n = m.n();
+        let n = self.levels[k].x.len();
         self.coarse_ok = false;
         if n <= 4 * COARSEST {
             self.dense.clear();
             self.dense.resize(n * n, 0.0);
+            let m = if k == 0 {
+                a.view()
+            } else {
+                self.levels[k].a.view()
+            };
             for i in 0..n {
                 let (c, v) = m.row(i);
                 for (&j, &x) in c.iter().zip(v) {
@@ -237,51 +238,6 @@ fn smooth_from_zero(
         a.jacobi_sweep(inv_diag, omega, b, x, r);
         std::mem::swap(x, r);
     }
-}
-
-/// The fine matrix `a` with the values `val` (its [`Stored`] copy).
-fn fine_view<'a>(a: &'a CsrMatrix, val: &'a [Stored]) -> Csr<'a, Stored> {
-    Csr {
-        row_ptr: &a.row_ptr,
-        col: &a.col,
-        val,
-    }
-}
-
-/// The [`Stored`] copy of `a`'s values and the inverse of its diagonal, in one pass by rows
-/// (the diagonal is looked up while the row's values are copied; the pressure matrix stores it
-/// first). Bitwise the separate passes; at B2 on two threads (temporary timers, one run each)
-/// 1.44 ms per set-up against 1.65–1.9 for the three passes (the diagonal alone 0.7: a cache
-/// line of columns per row, fetched by a pass of its own).
-fn stored_copy_and_inverse_diagonal(
-    a: &CsrMatrix,
-    copy: &mut Vec<Stored>,
-    inv_diag: &mut Vec<f64>,
-) {
-    copy.resize(a.nnz(), 0.0);
-    inv_diag.resize(a.n(), 0.0);
-    let out = crate::parallel::DisjointSlice::new(copy);
-    inv_diag
-        .par_iter_mut()
-        .enumerate()
-        .with_min_len(PIECE / 2)
-        .for_each(|(i, d)| {
-            let (c, v) = a.row(i);
-            // SAFETY: rows are disjoint ranges of the values.
-            let o = unsafe { out.range(a.row_ptr[i]..a.row_ptr[i + 1]) };
-            for (o, &x) in o.iter_mut().zip(v) {
-                *o = Stored::from_f64(x);
-            }
-            let diag = match c.first() {
-                Some(&j) if j as usize == i => v[0],
-                _ => c
-                    .iter()
-                    .zip(v)
-                    .find(|(&j, _)| j as usize == i)
-                    .map_or(0.0, |(_, &x)| x),
-            };
-            *d = if diag > 0.0 { 1.0 / diag } else { 0.0 };
-        });
 }
 
 fn invert(d: &mut [f64]) {
@@ -570,10 +526,10 @@ fn galerkin<V: Entry, const D: usize>(
 }
 
 impl<const D: usize> Preconditioner for Multigrid<D> {
-    fn apply(&mut self, a: &CsrMatrix, r: &[f64], z: &mut [f64]) {
+    fn apply(&mut self, a: &SymmetricMatrix, r: &[f64], z: &mut [f64]) {
         let cycle = Cycle {
             params: self.params,
-            fine: fine_view(a, &self.fine_val),
+            fine: a.rows.view(),
             coarse: &self.coarse,
             coarse_ok: self.coarse_ok,
         };
@@ -584,7 +540,7 @@ impl<const D: usize> Preconditioner for Multigrid<D> {
 /// What every level of one preconditioner application reads.
 struct Cycle<'a> {
     params: MultigridParams,
-    /// Level 0's matrix: the caller's structure with the [`Stored`] values.
+    /// Level 0's matrix: the system's full rows.
     fine: Csr<'a, Stored>,
     coarse: &'a Cholesky,
     coarse_ok: bool,
@@ -788,8 +744,9 @@ mod tests {
     #[test]
     fn coarse_matrices_are_the_galerkin_products_with_padded_rows() {
         let (a, coords) = poisson(16);
+        let u = SymmetricMatrix::from_full(&a);
         let mut mg = Multigrid::<3>::new(MultigridParams::default());
-        mg.setup(&a, &coords, 1.0);
+        mg.setup(&u, &coords, 1.0);
         assert!(mg.n_levels >= 3, "{}", mg.n_levels);
         let dense = |m: Csr<f64>| {
             let mut d = vec![vec![0.0; m.n()]; m.n()];
@@ -837,6 +794,7 @@ mod tests {
     #[test]
     fn multigrid_preconditioned_cg_converges_faster_and_to_the_same_answer() {
         let (a, coords) = poisson(24);
+        let u = SymmetricMatrix::from_full(&a);
         let n = a.n();
         let b: Vec<f64> = (0..n).map(|i| ((i % 17) as f64 - 8.0) * 0.1).collect();
         let params = PcgParams {
@@ -845,16 +803,16 @@ mod tests {
         };
         let mut xj = vec![0.0; n];
         let mut jac = Jacobi::default();
-        jac.setup(&a);
+        jac.setup(&u);
         let ij = Pcg::default()
-            .solve(&a, &b, &mut xj, &mut jac, params)
+            .solve(&u, &b, &mut xj, &mut jac, params)
             .unwrap();
         let mut xm = vec![0.0; n];
         let mut mg = Multigrid::<3>::new(MultigridParams::default());
-        mg.setup(&a, &coords, 1.0);
+        mg.setup(&u, &coords, 1.0);
         assert!(mg.level_sizes().len() >= 3, "levels {:?}", mg.level_sizes());
         let im = Pcg::default()
-            .solve(&a, &b, &mut xm, &mut mg, params)
+            .solve(&u, &b, &mut xm, &mut mg, params)
             .unwrap();
         assert!(
             im.iterations * 2 < ij.iterations,
@@ -872,6 +830,7 @@ mod tests {
     #[test]
     fn k_cycle_takes_fewer_iterations_than_the_v_cycle() {
         let (a, coords) = poisson(64);
+        let u = SymmetricMatrix::from_full(&a);
         let n = a.n();
         let b: Vec<f64> = (0..n).map(|i| ((i % 23) as f64 - 11.0) * 0.1).collect();
         let params = PcgParams {
@@ -883,11 +842,11 @@ mod tests {
                 krylov_from,
                 ..Default::default()
             });
-            mg.setup(&a, &coords, 1.0);
+            mg.setup(&u, &coords, 1.0);
             assert_eq!(mg.level_sizes().len(), 5, "{:?}", mg.level_sizes());
             let mut x = vec![0.0; n];
             let info = Pcg::default()
-                .solve(&a, &b, &mut x, &mut mg, params)
+                .solve(&u, &b, &mut x, &mut mg, params)
                 .unwrap();
             (info.iterations, x)
         };
@@ -919,6 +878,7 @@ mod tests {
         // 21 nodes per axis: a centre plane, which aggregating from one side cannot mirror.
         let n = 21;
         let (a, coords) = poisson(n);
+        let u = SymmetricMatrix::from_full(&a);
         let id = |i: usize, j: usize, k: usize| (i * n + j) * n + k;
         let mut b = vec![0.0; a.n()];
         for i in 0..n {
@@ -930,9 +890,9 @@ mod tests {
             }
         }
         let mut mg = Multigrid::<3>::new(MultigridParams::default());
-        mg.setup(&a, &coords, 1.0);
+        mg.setup(&u, &coords, 1.0);
         let mut z = vec![0.0; a.n()];
-        mg.apply(&a, &b, &mut z);
+        mg.apply(&u, &b, &mut z);
         let scale = z.iter().map(|v| v.abs()).fold(0.0, f64::max);
         let mut worst = 0.0f64;
         for i in 0..n {

@@ -1,7 +1,7 @@
 //! Preconditioned conjugate gradients (after faer's `conjugate_gradient`: a parameters struct
 //! with `Default`, a workspace, and `Result<Info, Error>`).
 
-use super::csr::CsrMatrix;
+use super::symmetric::SymmetricMatrix;
 use crate::parallel::{dot, dot2, CHUNK};
 use rayon::prelude::*;
 use std::fmt;
@@ -65,7 +65,8 @@ impl std::error::Error for PcgError {}
 /// `z ≈ A⁻¹ r`: a symmetric positive definite `M⁻¹`, or (the K-cycle) an approximate solve that
 /// is not a fixed linear operator, which the flexible form of [`Pcg::solve`] allows.
 pub trait Preconditioner {
-    fn apply(&mut self, a: &CsrMatrix, r: &[f64], z: &mut [f64]);
+    /// `a` is the system's matrix (the multigrid smooths with it).
+    fn apply(&mut self, a: &SymmetricMatrix, r: &[f64], z: &mut [f64]);
 }
 
 /// Diagonal (Jacobi) preconditioner.
@@ -75,16 +76,17 @@ pub struct Jacobi {
 }
 
 impl Jacobi {
-    pub fn setup(&mut self, a: &CsrMatrix) {
-        a.diagonal(&mut self.inv_diag);
+    pub fn setup(&mut self, a: &SymmetricMatrix) {
+        self.inv_diag.resize(a.n(), 0.0);
         self.inv_diag
             .par_iter_mut()
-            .for_each(|d| *d = if *d != 0.0 { 1.0 / *d } else { 1.0 });
+            .zip(a.upper.diagonal())
+            .for_each(|(v, &d)| *v = if d != 0.0 { 1.0 / d } else { 1.0 });
     }
 }
 
 impl Preconditioner for Jacobi {
-    fn apply(&mut self, _a: &CsrMatrix, r: &[f64], z: &mut [f64]) {
+    fn apply(&mut self, _a: &SymmetricMatrix, r: &[f64], z: &mut [f64]) {
         z.par_iter_mut()
             .zip(r)
             .zip(&self.inv_diag)
@@ -108,7 +110,7 @@ impl Pcg {
     /// conjugate gradients (FCG(1), Notay 2000).
     pub fn solve(
         &mut self,
-        a: &CsrMatrix,
+        a: &SymmetricMatrix,
         b: &[f64],
         x: &mut [f64],
         m: &mut dyn Preconditioner,
@@ -124,7 +126,7 @@ impl Pcg {
             x.iter_mut().for_each(|v| *v = 0.0);
             return Ok(PcgInfo::default());
         }
-        a.mul(x, &mut self.q);
+        a.upper.mul(x, &mut self.q);
         self.r
             .par_iter_mut()
             .zip(b)
@@ -147,8 +149,8 @@ impl Pcg {
         self.p.copy_from_slice(&self.z);
         let mut rz = dot(&self.r, &self.z, &mut self.partials);
         for it in 1..=params.max_iterations {
-            // q = A p fused with pᵀq.
-            let pq = a.mul_dot(&self.p, &mut self.q, &mut self.partials);
+            // q = A p and pᵀq.
+            let pq = a.upper.mul_dot(&self.p, &mut self.q, &mut self.partials);
             if !(pq > 0.0) || !pq.is_finite() {
                 return Err(PcgError::Breakdown {
                     iteration: it,
@@ -215,12 +217,13 @@ mod tests {
     use super::*;
     use crate::linalg::csr::tests::{max_difference, random_spd};
     use crate::linalg::dense::Cholesky;
+    use crate::linalg::CsrMatrix;
 
     #[test]
     fn pcg_matches_direct_solve() {
         let n = 200;
         let a = random_spd(n, 11);
-        let m = CsrMatrix::from_dense(&a);
+        let m = SymmetricMatrix::from_full(&CsrMatrix::from_dense(&a));
         let b: Vec<f64> = (0..n).map(|i| ((i * 7) % 13) as f64 - 6.0).collect();
         let mut direct = b.clone();
         let mut ch = Cholesky::default();
@@ -251,7 +254,7 @@ mod tests {
     fn pcg_that_cannot_converge_says_so() {
         let n = 200;
         let a = random_spd(n, 5);
-        let m = CsrMatrix::from_dense(&a);
+        let m = SymmetricMatrix::from_full(&CsrMatrix::from_dense(&a));
         let b = vec![1.0; n];
         let mut x = vec![0.0; n];
         let mut jac = Jacobi::default();
@@ -273,7 +276,8 @@ mod tests {
             "{e:?}"
         );
         // An indefinite matrix breaks down instead of returning a wrong answer.
-        let bad = CsrMatrix::from_dense(&[vec![1.0, 2.0], vec![2.0, 1.0]]);
+        let bad =
+            SymmetricMatrix::from_full(&CsrMatrix::from_dense(&[vec![1.0, 2.0], vec![2.0, 1.0]]));
         let mut x = vec![0.0; 2];
         let mut jac = Jacobi::default();
         jac.setup(&bad);

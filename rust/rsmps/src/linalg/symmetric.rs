@@ -1,0 +1,36 @@
+//! The pressure matrix in the two forms the solver reads.
+
+use super::csr::CsrMatrix;
+use super::multigrid::Stored;
+use super::upper::UpperCsr;
+
+/// A symmetric positive definite matrix by its upper triangle in `f64`, the PCG's operator (a
+/// product reads half the bytes of full rows), and in full rows rounded to the preconditioner's
+/// [`Stored`] precision, which the multigrid's Galerkin product and its finest smoother read
+/// (there full rows are faster: the coarse matrices are built row by row, and a product of rows
+/// that sit in the cache is bound by its instructions, which the upper triangle's scatter adds
+/// to).
+#[derive(Debug, Clone, Default)]
+pub struct SymmetricMatrix {
+    pub upper: UpperCsr,
+    pub rows: CsrMatrix<Stored>,
+}
+
+impl SymmetricMatrix {
+    /// Number of rows.
+    pub fn n(&self) -> usize {
+        self.upper.n()
+    }
+
+    /// Both forms of the full matrix `a` (square and symmetric).
+    pub fn from_full(a: &CsrMatrix) -> Self {
+        SymmetricMatrix {
+            upper: UpperCsr::from_full(a.view()),
+            rows: CsrMatrix {
+                row_ptr: a.row_ptr.clone(),
+                col: a.col.clone(),
+                val: a.val.iter().map(|&v| v as Stored).collect(),
+            },
+        }
+    }
+}
