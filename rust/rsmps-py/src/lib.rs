@@ -767,8 +767,8 @@ impl Simulation {
         })
     }
 
-    /// `(bytes, seconds)` of one product `y = A x` with the last step's pressure matrix, best
-    /// of `repeats` (the benchmark's roofline; GIL released).
+    /// `(bytes, seconds)` of one product `y = A x` with the last step's pressure matrix (the
+    /// PCG's, by its upper triangle), best of `repeats` (the benchmark's roofline; GIL released).
     #[pyo3(signature = (repeats = 20))]
     fn matvec_rate(&self, py: Python<'_>, repeats: usize) -> (f64, f64) {
         with_sim!(&self.inner, s, _D => {

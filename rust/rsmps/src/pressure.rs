@@ -106,7 +106,8 @@ impl<const D: usize> PressureSystem<D> {
         let rows = self.unknowns.len();
         let (row_of, unknowns) = (&self.row_of, &self.unknowns);
         // Row lengths from the bounds: the diagonal and every neighbour carrying a pressure in
-        // the full rows, the neighbours after the particle in the upper triangle, stored padded
+        // the full rows, the neighbours after the particle in the upper triangle (rows are
+        // numbered in particle order), stored padded
         // (see `csr::ROW_MULTIPLE`); the neighbours on the free surface leave explicit zeros
         // behind. A pass of its own that counted the unknowns among the neighbours cost 3 ms per
         // step at B2, the zeros (rows next to the surface) 1–2 % more entries.
@@ -249,13 +250,11 @@ impl<const D: usize> PressureSystem<D> {
         }
         let kappa = k.density * k.compressibility / (k.time_step * k.time_step);
         let SymmetricMatrix { upper, rows: full } = &mut self.matrix;
-        let diag = upper.rows_mut();
+        let diag = upper.diagonal_mut();
         for r in 0..rows {
             if !self.grounded[r] {
-                // SAFETY: one row at a time.
-                let d = unsafe { diag.row(r).2 };
-                *d += kappa;
-                full.val[full.row_ptr[r]] = *d as Stored;
+                diag[r] += kappa;
+                full.val[full.row_ptr[r]] = diag[r] as Stored;
                 self.rhs[r] += kappa * previous[self.unknowns[r] as usize];
             }
         }

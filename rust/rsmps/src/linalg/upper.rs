@@ -67,6 +67,11 @@ impl<V: Entry + Lanes> UpperCsr<V> {
         &self.diag
     }
 
+    /// The diagonal, to change in place.
+    pub fn diagonal_mut(&mut self) -> &mut [V] {
+        &mut self.diag
+    }
+
     /// The upper triangle of the full matrix `a` (square and symmetric; its lower triangle is
     /// not read, its explicit zeros are dropped and a repeated diagonal entry is summed), the
     /// values rounded to `V`.
