@@ -8,8 +8,9 @@ Measured at l0 = 0.02 m (cases 2 and 4): the histories agree to 1e-10 of the pea
 first period and to 0.04-1.6 % through 1.5 periods (depending on the build: an impact between
 1 and 1.5 periods amplifies its round-off sooner or later), then the first violent impacts
 amplify round-off (which no floating-point solver keeps mirror-exact: neighbour sums run in a
-different order on the two sides) to 5-38 % of the peak by 2 periods and 14-57 % by 3. The peak pressure of each
-period stays mirrored much longer (within 1.3 % at B1 and B2 over 3 periods, 6.8 % at B3).
+different order on the two sides) to 5-38 % of the peak by 2 periods and 14-57 % by 3. The peak
+pressure of each period stays mirrored much longer (within 1.3 % at B1 and B2 over 3 periods,
+6.8 % at B3).
 Before the aggregation of the multigrid preconditioner was made mirror-symmetric, the
 difference started at the PCG tolerance and the histories parted after half a period. The test
 compares the histories over 1.5 periods, which include the first surge-wall peaks, and prints
