@@ -70,7 +70,7 @@ pub fn each_row_scalar<V: Copy + Into<f64>>(
 /// 20.9 ms, solve 0.66 / 0.79 / 0.88 → 0.61 / 0.56 / 0.56 s per step; B2 solve 69.0 / 58.6 /
 /// 62.3 → 53.1 / 53.4 / 60.8 ms (in a slow hour of the machine). 256 to 2,048 entries ahead
 /// measured alike. Bitwise the same sums.
-pub const PREFETCH_AHEAD: usize = 512;
+const PREFETCH_AHEAD: usize = 512;
 
 /// Prefetches into L1 the columns and values of the entries `range` of a matrix in compressed
 /// rows (clipped to the arrays), a cache line of columns (16 entries) at a time with its values.
@@ -97,6 +97,37 @@ pub fn prefetch<V>(col: &[u32], val: &[V], range: Range<usize>) {
         }
     }
 }
+
+/// Row `i` of a matrix in compressed rows for an AVX2 loop: its columns and values, the length
+/// of their whole chunks of four, and a prefetch of the streams [`PREFETCH_AHEAD`] entries on.
+#[inline(always)]
+pub fn prefetched_row<'a, V>(
+    row_ptr: &[usize],
+    col: &'a [u32],
+    val: &'a [V],
+    i: usize,
+) -> (&'a [u32], &'a [V], usize) {
+    let r = row_ptr[i]..row_ptr[i + 1];
+    prefetch(col, val, r.start + PREFETCH_AHEAD..r.end + PREFETCH_AHEAD);
+    let (c, v) = (&col[r.clone()], &val[r]);
+    (c, v, c.len().min(v.len()) / 4 * 4)
+}
+
+/// In an AVX2 row loop, the chunk of four entries at `k` of a row's columns `c` and values `v`:
+/// `(columns, values as f64 by $load of the pointer $p, the four x gathered)`, the columns
+/// clamped to `x.len() − 1` for the gather (`last`), any beyond it or'd into `beyond` (checked
+/// after the rows). Must run inside `unsafe`, with AVX2 and `k + 4` within `c` and `v`.
+macro_rules! gather_chunk {
+    ($c:expr, $v:expr, $k:expr, $x:expr, $last:expr, $beyond:expr, $p:ident => $load:expr) => {{
+        let j = _mm_loadu_si128($c.as_ptr().add($k) as *const __m128i);
+        let jc = _mm_min_epu32(j, $last);
+        $beyond = _mm_or_si128($beyond, _mm_xor_si128(j, jc));
+        let xs = _mm256_i32gather_pd::<8>($x.as_ptr(), jc);
+        let $p = $v.as_ptr().add($k);
+        (j, $load, xs)
+    }};
+}
+pub(crate) use gather_chunk;
 
 /// A stored value type with an AVX2 row loop.
 pub trait Lanes: Copy + Into<f64> {
@@ -149,23 +180,16 @@ macro_rules! lanes {
                     let last = _mm_set1_epi32((x.len() - 1) as i32);
                     let mut beyond = _mm_setzero_si128();
                     for i in rows {
-                        let r = row_ptr[i]..row_ptr[i + 1];
-                        // The streams PREFETCH_AHEAD entries on.
-                        prefetch(col, val, r.start + PREFETCH_AHEAD..r.end + PREFETCH_AHEAD);
-                        let (c, v) = (&col[r.clone()], &val[r]);
-                        let whole = c.len().min(v.len()) / 4 * 4;
+                        let (c, v, whole) = prefetched_row(row_ptr, col, val, i);
                         let mut s = _mm256_setzero_pd();
                         let mut k = 0;
                         while k < whole {
                             // SAFETY: k + 4 ≤ whole ≤ the lengths of c and v; every gathered index is
                             // at most x.len() − 1.
                             unsafe {
-                                let j = _mm_loadu_si128(c.as_ptr().add(k) as *const __m128i);
-                                let jc = _mm_min_epu32(j, last);
-                                beyond = _mm_or_si128(beyond, _mm_xor_si128(j, jc));
-                                let xs = _mm256_i32gather_pd::<8>(x.as_ptr(), jc);
-                                let $p = v.as_ptr().add(k);
-                                s = _mm256_add_pd(s, _mm256_mul_pd($load, xs));
+                                let (_, a, xs) =
+                                    gather_chunk!(c, v, k, x, last, beyond, $p => $load);
+                                s = _mm256_add_pd(s, _mm256_mul_pd(a, xs));
                             }
                             k += 4;
                         }

@@ -10,7 +10,7 @@
 //! the rows and the blocks, which depend on the matrix alone, so the result is bitwise the same
 //! for any thread count, and the same on the AVX2 path.
 
-use super::chunk_sums::{prefetch, PREFETCH_AHEAD as AHEAD};
+use super::chunk_sums::{gather_chunk, prefetched_row};
 use super::csr::{pad_row, padded_len, Csr, Entry};
 use crate::parallel::{prefix_sum, DisjointSlice};
 use rayon::prelude::*;
@@ -356,10 +356,8 @@ macro_rules! lanes {
                     let last = _mm_set1_epi32((x.len() - 1) as i32);
                     let mut beyond = _mm_setzero_si128();
                     for i in rows {
-                        let r = m.rows.row_ptr[i]..m.rows.row_ptr[i + 1];
-                        prefetch(m.rows.col, m.rows.val, r.start + AHEAD..r.end + AHEAD);
-                        let (c, v) = (&m.rows.col[r.clone()], &m.rows.val[r]);
-                        let whole = c.len().min(v.len()) / 4 * 4;
+                        let (c, v, whole) =
+                            prefetched_row(m.rows.row_ptr, m.rows.col, m.rows.val, i);
                         let xi = x[i];
                         let xiv = _mm256_set1_pd(xi);
                         let mut s = _mm256_setzero_pd();
@@ -368,12 +366,8 @@ macro_rules! lanes {
                             // SAFETY: k + 4 ≤ whole ≤ the lengths of c and v; every gathered
                             // index is at most x.len() − 1.
                             unsafe {
-                                let j = _mm_loadu_si128(c.as_ptr().add(k) as *const __m128i);
-                                let jc = _mm_min_epu32(j, last);
-                                beyond = _mm_or_si128(beyond, _mm_xor_si128(j, jc));
-                                let xs = _mm256_i32gather_pd::<8>(x.as_ptr(), jc);
-                                let $p = v.as_ptr().add(k);
-                                let a = $load;
+                                let (j, a, xs) =
+                                    gather_chunk!(c, v, k, x, last, beyond, $p => $load);
                                 s = _mm256_add_pd(s, _mm256_mul_pd(a, xs));
                                 // The scatter `y_j += a_ij x_i`, lane by lane (bounds-checked:
                                 // y is the block's window).
