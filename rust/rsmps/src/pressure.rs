@@ -13,12 +13,12 @@
 //! compressibility `β` of the parameters. Their number is reported in the step statistics.
 
 use crate::kernel::weight;
-use crate::linalg::csr::{pad_row, padded_len};
+use crate::linalg::csr::{pad_row, size_padded_rows};
 use crate::linalg::multigrid::Stored;
 use crate::linalg::upper::pad_upper_row;
 use crate::linalg::SymmetricMatrix;
 use crate::operators::{with_pressure, Particles};
-use crate::parallel::{prefix_sum, DisjointSlice};
+use crate::parallel::DisjointSlice;
 use crate::particles::Kind;
 use crate::Vector;
 use rayon::prelude::*;
@@ -107,23 +107,24 @@ impl<const D: usize> PressureSystem<D> {
         let (row_of, unknowns) = (&self.row_of, &self.unknowns);
         // Row lengths from the bounds: the diagonal and every neighbour carrying a pressure in
         // the full rows, the neighbours after the particle in the upper triangle (rows are
-        // numbered in particle order), stored padded
-        // (see `csr::ROW_MULTIPLE`); the neighbours on the free surface leave explicit zeros
-        // behind. A pass of its own that counted the unknowns among the neighbours cost 3 ms per
-        // step at B2, the zeros (rows next to the surface) 1–2 % more entries.
-        self.counts.resize(rows, 0);
+        // numbered in particle order), stored padded (see `csr::ROW_MULTIPLE`); the neighbours
+        // on the free surface leave explicit zeros behind. A pass of its own that counted the
+        // unknowns among the neighbours cost 3 ms per step at B2, the zeros (rows next to the
+        // surface) 1–2 % more entries.
         self.grounded.resize(rows, false);
         self.rhs.resize(rows, 0.0);
-        self.counts
-            .par_iter_mut()
-            .zip(unknowns.par_iter())
-            .for_each(|(c, &i)| *c = padded_len(1 + bound[i as usize][0] as usize) as u32);
         let SymmetricMatrix { upper, rows: full } = &mut self.matrix;
-        prefix_sum(&self.counts, &mut full.row_ptr);
-        let nnz = full.row_ptr[rows];
-        full.col.resize(nnz, 0);
-        full.val.resize(nnz, 0.0);
-        upper.reserve(rows, |r| bound[unknowns[r] as usize][1] as usize);
+        let bound_of = |r: usize| bound[unknowns[r] as usize];
+        let (row_ptr, col, val) = (&mut full.row_ptr, &mut full.col, &mut full.val);
+        size_padded_rows(
+            rows,
+            |r| 1 + bound_of(r)[0] as usize,
+            &mut self.counts,
+            row_ptr,
+            col,
+            val,
+        );
+        upper.reserve(rows, |r| bound_of(r)[1] as usize);
         self.x.resize(rows, 0.0);
         self.coords.resize(rows, [0; D]);
         let cols = DisjointSlice::new(&mut full.col);

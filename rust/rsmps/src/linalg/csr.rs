@@ -59,6 +59,28 @@ pub fn pad_row<V: Entry>(cols: &mut [u32], vals: &mut [V], len: usize) {
     vals[len..].fill(V::default());
 }
 
+/// Sizes compressed rows (`row_ptr`, `col`, `val`) for `n` rows of `count(i)` entries, each
+/// stored padded ([`padded_len`]); `counts` is scratch. The entries are left to the caller.
+pub fn size_padded_rows<V: Entry>(
+    n: usize,
+    count: impl Fn(usize) -> usize + Sync,
+    counts: &mut Vec<u32>,
+    row_ptr: &mut Vec<usize>,
+    col: &mut Vec<u32>,
+    val: &mut Vec<V>,
+) {
+    counts.resize(n, 0);
+    counts
+        .par_iter_mut()
+        .enumerate()
+        .with_min_len(1024)
+        .for_each(|(i, c)| *c = padded_len(count(i)) as u32);
+    crate::parallel::prefix_sum(counts, row_ptr);
+    let nnz = row_ptr[n];
+    col.resize(nnz, 0);
+    val.resize(nnz, V::default());
+}
+
 /// A borrowed matrix in compressed rows: row `i` holds `col[row_ptr[i]..row_ptr[i+1]]`, its
 /// values `val[..]` at the same positions. A view may pair one matrix's structure with values
 /// stored elsewhere.

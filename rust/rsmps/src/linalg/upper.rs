@@ -11,8 +11,8 @@
 //! for any thread count, and the same on the AVX2 path.
 
 use super::chunk_sums::{gather_chunk, prefetched_row};
-use super::csr::{pad_row, padded_len, Csr, Entry};
-use crate::parallel::{prefix_sum, DisjointSlice};
+use super::csr::{pad_row, size_padded_rows, Csr, Entry};
+use crate::parallel::DisjointSlice;
 use rayon::prelude::*;
 use std::ops::Range;
 
@@ -113,16 +113,8 @@ impl<V: Entry + Lanes> UpperCsr<V> {
     /// `count(i)` entries right of the diagonal, padded to whole chunks; then
     /// [`UpperCsr::set_band`].
     pub fn reserve(&mut self, n: usize, count: impl Fn(usize) -> usize + Sync) {
-        self.counts.resize(n, 0);
-        self.counts
-            .par_iter_mut()
-            .enumerate()
-            .with_min_len(MIN_BLOCK)
-            .for_each(|(i, c)| *c = padded_len(count(i)) as u32);
-        prefix_sum(&self.counts, &mut self.row_ptr);
-        let nnz = self.row_ptr[n];
-        self.col.resize(nnz, 0);
-        self.val.resize(nnz, V::default());
+        let (counts, row_ptr) = (&mut self.counts, &mut self.row_ptr);
+        size_padded_rows(n, count, counts, row_ptr, &mut self.col, &mut self.val);
         self.diag.resize(n, V::default());
     }
 
