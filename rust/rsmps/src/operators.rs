@@ -83,28 +83,30 @@ pub fn number_density<const D: usize>(p: Particles<D>, re: f64, out: &mut [f64])
 /// [`divergence`], radius `re_div` with its `n0_div`) at every non-dummy particle, in one pass
 /// over the neighbours: the step needs both at the same positions `r*`. Bitwise equal to the two
 /// separate operators. The same pass counts into `with_pressure[i]` the neighbours within
-/// `re_count` that carry a pressure (fluid and wall; 0 at dummies), and of them those after `i`
-/// in particle order: the pressure equation's rows, assembled at the same positions, have at
-/// most that many off-diagonal entries, and that many right of the diagonal.
+/// `re_count` that carry a pressure (fluid and wall; 0 at dummies), of them those after `i` in
+/// particle order, and those within `re_kept ≤ re_count`: the pressure equation's rows,
+/// assembled at the same positions, have at most that many off-diagonal entries, that many
+/// right of the diagonal, and that many in the preconditioner's rows.
 #[allow(clippy::too_many_arguments)]
 pub fn number_density_and_divergence<const D: usize>(
     p: Particles<D>,
-    (re, re_div, re_count): (f64, f64, f64),
+    (re, re_div, re_count, re_kept): (f64, f64, f64, f64),
     n0_div: f64,
     velocity: &[Vector<D>],
     density: &mut [f64],
     div: &mut [f64],
-    with_pressure: &mut [[u32; 2]],
+    with_pressure: &mut [[u32; 3]],
 ) {
     let c = D as f64 / n0_div;
     let (re2, rd2, rc2) = (re * re, re_div * re_div, re_count * re_count);
+    let rk2 = re_kept * re_kept;
     density
         .par_iter_mut()
         .zip(div.par_iter_mut())
         .zip(with_pressure.par_iter_mut())
         .enumerate()
         .for_each(|(i, ((n, dv), np))| {
-            let (mut sn, mut sd, mut count, mut after) = (0.0, 0.0, 0, 0);
+            let (mut sn, mut sd, mut count, mut after, mut kept) = (0.0, 0.0, 0, 0, 0);
             if p.kind[i].has_pressure() {
                 let ui = velocity[i];
                 p.for_each_within(i, re.max(re_div).max(re_count), all, |j, d, r| {
@@ -121,11 +123,12 @@ pub fn number_density_and_divergence<const D: usize>(
                     let counted = (r2 < rc2 && p.kind[j].has_pressure()) as u32;
                     count += counted;
                     after += counted * (j > i) as u32;
+                    kept += counted * (r2 < rk2) as u32;
                 });
             }
             *n = sn;
             *dv = sd * c;
-            *np = [count, after];
+            *np = [count, after, kept];
         });
 }
 
@@ -272,16 +275,18 @@ pub(crate) mod tests {
             number_density(p, rn, &mut n1);
             divergence(p, rd, 1.7, &u, &mut d1);
             let (mut n2, mut d2) = (vec![1.0; pos.len()], vec![1.0; pos.len()]);
-            let mut count = vec![[7; 2]; pos.len()];
-            let rc = 0.95 * re;
-            number_density_and_divergence(p, (rn, rd, rc), 1.7, &u, &mut n2, &mut d2, &mut count);
+            let mut count = vec![[7; 3]; pos.len()];
+            let (rc, rk) = (0.95 * re, 0.7 * re);
+            let radii = (rn, rd, rc, rk);
+            number_density_and_divergence(p, radii, 1.7, &u, &mut n2, &mut d2, &mut count);
             assert!(n1.iter().zip(&n2).all(|(a, b)| a.to_bits() == b.to_bits()));
             assert!(d1.iter().zip(&d2).all(|(a, b)| a.to_bits() == b.to_bits()));
             for (i, &c) in count.iter().enumerate() {
-                let within = |j: usize| j != i && (pos[j] - pos[i]).norm() < rc;
+                let within = |j: usize, r: f64| j != i && (pos[j] - pos[i]).norm() < r;
                 let want = [
-                    (0..pos.len()).filter(|&j| within(j)).count(),
-                    (i + 1..pos.len()).filter(|&j| within(j)).count(),
+                    (0..pos.len()).filter(|&j| within(j, rc)).count(),
+                    (i + 1..pos.len()).filter(|&j| within(j, rc)).count(),
+                    (0..pos.len()).filter(|&j| within(j, rk)).count(),
                 ];
                 assert_eq!(c.map(|c| c as usize), want, "particle {i}");
             }

@@ -32,6 +32,9 @@ const SWEEP_PIECE: usize = 4096;
 pub struct PpeCoefficients {
     /// Laplacian radius, m.
     pub re: f64,
+    /// Radius of the entries kept in the preconditioner's rows, m (at most `re`); see
+    /// [`SymmetricMatrix::rows`].
+    pub re_kept: f64,
     /// `2D/(n0_lap λ)`, 1/m².
     pub laplacian: f64,
     /// Reference number density of the source term.
@@ -64,6 +67,8 @@ pub struct PressureSystem<const D: usize> {
     counts: Vec<u32>,
     /// Rows connected to a surface particle.
     grounded: Vec<bool>,
+    /// Rows that have marked their upper triangle's rows (scratch of the sweeps).
+    passed: Vec<bool>,
 }
 
 impl<const D: usize> PressureSystem<D> {
@@ -73,7 +78,8 @@ impl<const D: usize> PressureSystem<D> {
 
     /// Assembles the PPE at the current positions. `surface`, `bound`, `number_density`,
     /// `divergence` (the velocity divergence of u*, 1/s, and `bound` the neighbours carrying a
-    /// pressure within the Laplacian radius, both from
+    /// pressure within the Laplacian radius, of them those after the particle and those within
+    /// the kept radius, both from
     /// [`crate::operators::number_density_and_divergence`]) and `previous` (pressure, Pa) are per
     /// particle; the domain and `l0` define the lattice cells (particles of the initial lattice
     /// sit at cell centres).
@@ -82,7 +88,7 @@ impl<const D: usize> PressureSystem<D> {
         &mut self,
         p: Particles<D>,
         surface: &[bool],
-        bound: &[[u32; 2]],
+        bound: &[[u32; 3]],
         number_density: &[f64],
         divergence: &[f64],
         previous: &[f64],
@@ -105,10 +111,10 @@ impl<const D: usize> PressureSystem<D> {
         }
         let rows = self.unknowns.len();
         let (row_of, unknowns) = (&self.row_of, &self.unknowns);
-        // Row lengths from the bounds: the diagonal and every neighbour carrying a pressure in
-        // the full rows, the neighbours after the particle in the upper triangle (rows are
-        // numbered in particle order), stored padded (see `csr::ROW_MULTIPLE`); the neighbours
-        // on the free surface leave explicit zeros behind. A pass of its own that counted the
+        // Row lengths from the bounds: the neighbours after the particle in the upper triangle
+        // (rows are numbered in particle order), the diagonal and every neighbour within the
+        // kept radius in the preconditioner's rows, stored padded (see `csr::ROW_MULTIPLE`);
+        // the neighbours on the free surface leave explicit zeros behind. A pass of its own that counted the
         // unknowns among the neighbours cost 3 ms per step at B2, the zeros (rows next to the
         // surface) 1–2 % more entries.
         self.grounded.resize(rows, false);
@@ -118,7 +124,7 @@ impl<const D: usize> PressureSystem<D> {
         let (row_ptr, col, val) = (&mut full.row_ptr, &mut full.col, &mut full.val);
         size_padded_rows(
             rows,
-            |r| 1 + bound_of(r)[0] as usize,
+            |r| 1 + bound_of(r)[2] as usize,
             &mut self.counts,
             row_ptr,
             col,
@@ -134,9 +140,10 @@ impl<const D: usize> PressureSystem<D> {
         let c = k.laplacian;
         let src_div = (1.0 - k.gamma) * k.density / k.time_step;
         let src_n = k.gamma * k.density / (k.time_step * k.time_step);
+        let kept2 = k.re_kept * k.re_kept;
         // Entries (diagonal first, then the padding) in both forms, whether the row touches a
-        // surface particle, right-hand side, warm start, lattice coordinates; the largest
-        // `j − i` of the upper triangle.
+        // surface particle, right-hand side, warm start, lattice coordinates; the matrix's
+        // entries and the largest `j − i` of the upper triangle.
         let (entries, band) = self
             .rhs
             .par_iter_mut()
@@ -155,15 +162,24 @@ impl<const D: usize> PressureSystem<D> {
                     )
                 };
                 oc[0] = r as u32;
-                let (mut diag, mut e, mut eu, mut g) = (0.0, 1, 0, false);
-                p.for_each_within(i, k.re, with_pressure, |j, _, dist| {
+                let (mut diag, mut lumped, mut e, mut eu, mut g) = (0.0, 0.0, 1, 0, false);
+                let mut entries = 1;
+                p.for_each_within(i, k.re, with_pressure, |j, d, dist| {
                     let w = c * weight(dist, k.re);
                     diag += w;
                     let rj = row_of[j];
                     if rj != u32::MAX {
-                        oc[e] = rj;
-                        ov[e] = -w as Stored;
-                        e += 1;
+                        entries += 1;
+                        // Without a branch on the distance, which a disordered flow makes
+                        // unpredictable: a lumped entry's slot is taken by the next kept one or
+                        // by the padding (and a full row has no slot left for it).
+                        let kept = d.norm_squared() < kept2;
+                        if e < oc.len() {
+                            (oc[e], ov[e]) = (rj, -w as Stored);
+                        }
+                        e += kept as usize;
+                        // (A product, not a select, which is compiled to a branch.)
+                        lumped += w * f64::from(u8::from(!kept));
                         if rj as usize > r {
                             (uc[eu], uv[eu]) = (rj, -w);
                             eu += 1;
@@ -172,7 +188,7 @@ impl<const D: usize> PressureSystem<D> {
                         g = true;
                     }
                 });
-                ov[0] = diag as Stored;
+                ov[0] = (diag - lumped) as Stored;
                 *ud = diag;
                 pad_row(oc, ov, e);
                 let band = pad_upper_row(r, uc, uv, eu);
@@ -186,7 +202,7 @@ impl<const D: usize> PressureSystem<D> {
                     let c = ((xi[d] - origin[d]) / l0).floor().clamp(0.0, n - 1.0);
                     coord[d] = (2.0 * c - (n - 1.0)) as i32;
                 }
-                (e, band)
+                (entries, band)
             })
             .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1.max(b.1)));
         self.entries = entries;
@@ -196,34 +212,52 @@ impl<const D: usize> PressureSystem<D> {
 
     /// Marks every row connected to a surface particle; the rest get the compressible term.
     ///
-    /// The connected closure of the rows that touch a surface particle, found by sweeps over the
-    /// rows alternately forwards and backwards, each in parallel pieces: a row not yet marked is
-    /// marked when one of its entries is, until a sweep marks nothing. Marks only ever go from
-    /// false to true and a row is marked only next to a marked row, so whatever order the pieces
-    /// run in, the sweeps stop at the same set: the closure, the same for any thread count. A
-    /// sweep reads only the rows still unmarked and stops a row at its first marked entry, so it
-    /// costs about one pass over the matrix in all (a search queue visited the rows in search
-    /// order, a cache miss per row, on one thread), and a path that runs monotonically through
-    /// the row order is covered in one sweep.
+    /// The connected closure of the rows that touch a surface particle over the matrix's
+    /// couplings (its upper triangle, read both ways: the preconditioner's rows leave the far
+    /// ones out), found by sweeps over the rows alternately forwards and backwards, each in
+    /// parallel pieces: a row not yet marked is marked when one of its upper triangle's rows is,
+    /// and a marked row marks, once, the rows of its upper triangle, until a sweep marks
+    /// nothing. Marks only ever go from false to true and a row is marked only next to a marked
+    /// row, so whatever order the pieces run in, the sweeps stop at the same set: the closure,
+    /// the same for any thread count. A sweep reads only the rows still unmarked or not yet
+    /// passed on and stops an unmarked row at its first marked entry, so it costs about one pass
+    /// over the upper triangle in all (a search queue visited the rows in search order, a cache
+    /// miss per row, on one thread), and a path that runs monotonically through the row order
+    /// is covered in one sweep.
     fn treat_enclosed(&mut self, k: PpeCoefficients, previous: &[f64]) {
         let rows = self.n();
+        self.passed.clear();
+        self.passed.resize(rows, false);
         // SAFETY: `AtomicBool` has the size, alignment and bit validity of `bool`, and the
-        // slice is borrowed exclusively for the sweeps.
-        let g: &[AtomicBool] =
-            unsafe { &*(self.grounded.as_mut_slice() as *mut [bool] as *const [AtomicBool]) };
-        let a = &self.matrix.rows;
+        // slices are borrowed exclusively for the sweeps.
+        let as_atomic = |v: &mut Vec<bool>| -> &[AtomicBool] {
+            unsafe { &*(v.as_mut_slice() as *mut [bool] as *const [AtomicBool]) }
+        };
+        let (g, passed) = (as_atomic(&mut self.grounded), as_atomic(&mut self.passed));
+        let a = &self.matrix.upper;
         let visit = |r: usize| -> bool {
-            if g[r].load(Ordering::Relaxed) {
+            if passed[r].load(Ordering::Relaxed) {
                 return false;
             }
             let (cols, _) = a.row(r);
-            let hit = cols[1..]
-                .iter()
-                .any(|&j| g[j as usize].load(Ordering::Relaxed));
-            if hit {
+            let mut marked = false;
+            if !g[r].load(Ordering::Relaxed) {
+                if !cols.iter().any(|&j| g[j as usize].load(Ordering::Relaxed)) {
+                    return false;
+                }
                 g[r].store(true, Ordering::Relaxed);
+                marked = true;
             }
-            hit
+            for &j in cols {
+                // A load and a store, not a read-modify-write: two rows that mark the same one
+                // both store `true`.
+                if !g[j as usize].load(Ordering::Relaxed) {
+                    g[j as usize].store(true, Ordering::Relaxed);
+                    marked = true;
+                }
+            }
+            passed[r].store(true, Ordering::Relaxed);
+            marked
         };
         let mut forward = true;
         loop {
@@ -255,7 +289,8 @@ impl<const D: usize> PressureSystem<D> {
         for r in 0..rows {
             if !self.grounded[r] {
                 diag[r] += kappa;
-                full.val[full.row_ptr[r]] = diag[r] as Stored;
+                let d = &mut full.val[full.row_ptr[r]];
+                *d = (f64::from(*d) + kappa) as Stored;
                 self.rhs[r] += kappa * previous[self.unknowns[r] as usize];
             }
         }
@@ -317,6 +352,7 @@ mod tests {
     fn coefficients() -> PpeCoefficients {
         PpeCoefficients {
             re: 1.0,
+            re_kept: 1.0,
             laplacian: 1.0,
             n0: 1.0,
             density: 1000.0,

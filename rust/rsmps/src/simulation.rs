@@ -45,9 +45,10 @@ pub struct Simulation<const D: usize> {
     /// Velocity divergence of u* at fluid and wall particles, 1/s (the PPE's source), step
     /// scratch.
     pub(crate) divergence: Vec<f64>,
-    /// Neighbours carrying a pressure within the Laplacian radius at `r*`, all and those after
-    /// the particle (step scratch: the bounds on the pressure equation's row lengths).
-    pub(crate) pressure_neighbors: Vec<[u32; 2]>,
+    /// Neighbours carrying a pressure within the Laplacian radius at `r*`: all, those after the
+    /// particle and those within the preconditioner's kept radius (step scratch: the bounds on
+    /// the row lengths of the pressure equation's two forms).
+    pub(crate) pressure_neighbors: Vec<[u32; 3]>,
     pub(crate) surface: Vec<bool>,
     /// For each dummy particle the wall particle whose pressure it carries (`u32::MAX` for
     /// fluid and wall particles, and for a dummy with no wall particle near it).
@@ -213,7 +214,7 @@ impl<const D: usize> Simulation<D> {
             pressure: vec![0.0; n],
             number_density: vec![0.0; n],
             divergence: vec![0.0; n],
-            pressure_neighbors: vec![[0; 2]; n],
+            pressure_neighbors: vec![[0; 3]; n],
             surface: vec![false; n],
             wall_of,
             near_solid,

@@ -11,6 +11,7 @@ use crate::particles::Kind;
 use crate::pressure::PpeCoefficients;
 use crate::simulation::Simulation;
 use crate::wall_guard;
+use crate::PreconditionerKind;
 use crate::Vector;
 use rayon::prelude::*;
 use std::time::Instant;
@@ -123,13 +124,14 @@ impl<const D: usize> Simulation<D> {
         };
         let n = self.positions.len();
         self.divergence.resize(n, 0.0);
-        self.pressure_neighbors.resize(n, [0; 2]);
+        self.pressure_neighbors.resize(n, [0; 3]);
         operators::number_density_and_divergence(
             p,
             (
                 re,
                 self.params.re_gradient * l0,
                 self.params.re_laplacian * l0,
+                self.kept_radius(),
             ),
             self.constants.n0_gradient,
             &self.velocities,
@@ -150,6 +152,16 @@ impl<const D: usize> Simulation<D> {
             t,
             &mut self.surface,
         );
+    }
+
+    /// Radius of the pressure matrix's entries kept in the preconditioner's rows, m.
+    fn kept_radius(&self) -> f64 {
+        let re = self.params.re_laplacian;
+        self.params.spacing
+            * match self.params.preconditioner {
+                PreconditionerKind::Multigrid => self.multigrid.params().kept_radius.min(re),
+                PreconditionerKind::Jacobi => re,
+            }
     }
 
     fn solver_error(&self, message: String) -> Error {
@@ -273,6 +285,7 @@ impl<const D: usize> Simulation<D> {
         // 5. Pressure Poisson equation.
         let k = PpeCoefficients {
             re: re_lap,
+            re_kept: self.kept_radius(),
             laplacian: 2.0 * D as f64 / (c.n0_laplacian * c.lambda),
             n0: c.n0,
             density: prm.density,
@@ -534,11 +547,13 @@ mod tests {
         }
     }
 
-    /// The assembly writes the pressure matrix twice, in full rows (`f32`) and by its upper
-    /// triangle (`f64`): both hold the same matrix, on a disordered 2D block of fluid (its edge
-    /// the free surface).
+    /// The assembly writes the pressure matrix twice: by its upper triangle (`f64`), the PCG's
+    /// operator, and in full rows (`f32`) for the preconditioner, which keep the entries of the
+    /// neighbours within the kept radius (those larger than the kernel's value there: it falls
+    /// with the distance) and lump the rest onto the diagonal, every row sum unchanged. On a
+    /// disordered 2D block of fluid (its edge the free surface).
     #[test]
-    fn both_forms_of_the_pressure_matrix_agree() {
+    fn the_preconditioners_rows_are_the_matrix_with_the_far_entries_lumped() {
         let l0 = 0.01;
         let mut rnd = crate::test_rng::uniform(5);
         let pos: Vec<Vector<2>> = (0..400)
@@ -555,29 +570,60 @@ mod tests {
             Simulation::new(params, pos, vec![Vector::<2>::zeros(); n], kind, lo, hi).unwrap();
         sim.step().unwrap();
         let m = &sim.system.matrix;
-        assert!(m.n() > 100, "unknowns {}", m.n());
-        let mut upper_entries = 0;
-        for r in 0..m.n() {
-            let (c, v) = m.rows.row(r);
-            assert_eq!((c[0] as usize, v[0]), (r, m.upper.diagonal()[r] as f32));
-            let mut want: Vec<(u32, f32)> = c
-                .iter()
-                .zip(v)
-                .filter(|(&j, &x)| j as usize > r && x != 0.0)
-                .map(|(&j, &x)| (j, x))
-                .collect();
-            let (uc, uv) = m.upper.row(r);
-            let mut got: Vec<(u32, f32)> = uc
-                .iter()
-                .zip(uv)
-                .filter(|(_, &x)| x != 0.0)
-                .map(|(&j, &x)| (j, x as f32))
-                .collect();
-            want.sort_by_key(|e| e.0);
-            got.sort_by_key(|e| e.0);
-            assert_eq!(got, want, "row {r}");
-            upper_entries += got.len();
+        let n = m.n();
+        assert!(n > 100, "unknowns {n}");
+        // The full matrix from its upper triangle.
+        let mut full = vec![std::collections::BTreeMap::<u32, f64>::new(); n];
+        for (r, row) in full.iter_mut().enumerate() {
+            row.insert(r as u32, m.upper.diagonal()[r]);
         }
-        assert!(upper_entries > 2 * m.n(), "{upper_entries} entries");
+        for r in 0..n {
+            let (uc, uv) = m.upper.row(r);
+            for (&j, &v) in uc.iter().zip(uv).filter(|(_, &v)| v != 0.0) {
+                assert!(j as usize > r);
+                full[r].insert(j, v);
+                full[j as usize].insert(r as u32, v);
+            }
+        }
+        // The Laplacian's `2D / (n0 λ)` in 2D.
+        let c = 4.0 / (sim.constants.n0_laplacian * sim.constants.lambda);
+        let re = sim.params.re_laplacian * l0;
+        let radius = sim.multigrid.params().kept_radius * l0;
+        assert!(radius < re);
+        let least_kept = c * crate::kernel::weight(radius, re);
+        let (mut kept, mut lumped) = (0, 0);
+        for (r, want) in full.iter().enumerate() {
+            let (cols, vals) = m.rows.row(r);
+            assert_eq!(cols[0] as usize, r);
+            let got: std::collections::BTreeMap<u32, f32> = cols[1..]
+                .iter()
+                .zip(&vals[1..])
+                .filter(|(_, &v)| v != 0.0)
+                .map(|(&j, &v)| (j, v))
+                .collect();
+            let (mut lumped_sum, mut kept_here) = (0.0, 0);
+            for (&j, &v) in want.iter().filter(|(&j, _)| j as usize != r) {
+                if -v > least_kept {
+                    assert_eq!(got.get(&j), Some(&(v as f32)), "row {r}, column {j}");
+                    kept_here += 1;
+                } else {
+                    assert_eq!(got.get(&j), None, "row {r}, column {j}: {v}");
+                    lumped_sum += v;
+                    lumped += 1;
+                }
+            }
+            assert_eq!(got.len(), kept_here, "row {r}");
+            kept += kept_here;
+            let diag = f64::from(vals[0]);
+            let want_diag = m.upper.diagonal()[r] + lumped_sum;
+            assert!(
+                (diag - want_diag).abs() <= 1e-6 * want_diag.abs(),
+                "row {r}: {diag} against {want_diag}"
+            );
+        }
+        assert!(
+            kept > 2 * n && lumped > n / 2,
+            "{kept} kept, {lumped} lumped"
+        );
     }
 }

@@ -49,6 +49,16 @@ pub struct MultigridParams {
     /// level 2 (the coarse part of an application 0.49 → 0.57 ms), 15.8 from level 1 (0.49 →
     /// 1.34 ms), 22.0 from level 3. `usize::MAX`: the plain V-cycle.
     pub krylov_from: usize,
+    /// Radius, in particle spacings `l0`, of the pressure matrix's entries that the
+    /// preconditioner keeps ([`SymmetricMatrix::rows`], capped at the Laplacian radius): the
+    /// couplings of farther neighbours, the kernel's smallest, are lumped onto the diagonal, so
+    /// that every row sum, and with them the smooth errors the coarse levels must see, stays.
+    /// The multigrid is then built for a sparser matrix than the PCG solves, which changes how
+    /// fast the PCG converges, not to what. At 1.5 (the nearest and the diagonal neighbours of
+    /// the lattice, 18 of 32 in 3D at the default radius 2.1) the iterations stay those of the
+    /// full matrix while the finest smoother and the Galerkin product read about half the
+    /// entries; at 1.3 they double.
+    pub kept_radius: f64,
 }
 
 impl Default for MultigridParams {
@@ -58,6 +68,7 @@ impl Default for MultigridParams {
             omega: 0.9,
             coarse_scale: 1.5,
             krylov_from: 2,
+            kept_radius: 1.5,
         }
     }
 }
@@ -112,6 +123,10 @@ pub struct Multigrid<const D: usize> {
 }
 
 impl<const D: usize> Multigrid<D> {
+    pub fn params(&self) -> &MultigridParams {
+        &self.params
+    }
+
     pub fn new(params: MultigridParams) -> Self {
         Multigrid {
             params,
@@ -143,8 +158,7 @@ impl<const D: usize> Multigrid<D> {
             let l0 = &mut self.levels[0];
             l0.coords.clear();
             l0.coords.extend_from_slice(coords);
-            l0.inv_diag.clear();
-            l0.inv_diag.extend_from_slice(sys.upper.diagonal());
+            a.diagonal(&mut l0.inv_diag);
             invert(&mut l0.inv_diag);
             for v in [&mut l0.x, &mut l0.r] {
                 v.resize(a.n(), 0.0);
@@ -563,6 +577,7 @@ impl Cycle<'_> {
             omega,
             coarse_scale,
             krylov_from,
+            ..
         } = self.params;
         let (lvl, coarser) = levels.split_first_mut().expect("a level to solve");
         let Level {
