@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import h5py
 import numpy as np
 import pytest
 import rsmps
@@ -88,10 +89,15 @@ def test_dam_break_front_against_martin_moyce(tmp_path: Path) -> None:
 
 def test_dam_break_demo_splash_does_not_leave_the_domain(tmp_path: Path) -> None:
     """Regression: the demo case stopped at t = 0.554 s when a lone particle splashed to 0.8 m,
-    above the open tank's domain (then 2 H); the domain now reaches 4 H."""
+    above the open tank's domain (then 2 H); the domain now reaches 4 H. And at t = 0.599 s when
+    a drop that had splashed above the right wall drifted out over it: such a particle is now
+    spilled (taken out of the flow), a handful at most, and recorded in results.h5."""
     case = rsmps.load_case(ROOT / "cases" / "dam_break_2d.toml")
     result = rsmps.run(case, tmp_path / "run", progress=False)
     t, p = result.probe("R1")
     assert result.status == "completed"
+    assert 0 <= result.spilled <= 5, f"{result.spilled} particles spilled"
+    with h5py.File(result.results, "r") as f:
+        assert f["run"].attrs["spilled_particles"] == result.spilled
     assert t[-1] >= case.time.end - case.time.step
     assert np.isfinite(p).all() and p.max() > 0.0

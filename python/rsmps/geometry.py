@@ -38,6 +38,8 @@ if TYPE_CHECKING:
     from rsmps.case import Case
 
 FLUID, WALL, DUMMY = 0, 1, 2
+SPILLED = 3
+"""A fluid particle spilled over an open tank's walls: out of the flow (the core's kind)."""
 """Particle kinds, as the core expects them (docs/core-api.md)."""
 
 LATTICE_TOLERANCE = 1e-6

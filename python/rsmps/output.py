@@ -329,12 +329,14 @@ class ResultsWriter:
         if self._h5 is not None:
             self._h5["run"].attrs["threads"] = threads
 
-    def set_progress(self, steps: int, wall_time_s: float) -> None:
-        """Record the steps done and the wall time so far (s)."""
+    def set_progress(self, steps: int, wall_time_s: float, spilled: int = 0) -> None:
+        """Record the steps done, the wall time so far (s) and the fluid particles spilled over
+        an open tank's walls."""
         self.steps, self.wall_time_s = steps, wall_time_s
         if self._h5 is not None:
             self._h5["run"].attrs["steps"] = steps
             self._h5["run"].attrs["wall_time_s"] = wall_time_s
+            self._h5["run"].attrs["spilled_particles"] = spilled
 
     def flush(self) -> None:
         """Push everything appended so far to disk (both files)."""

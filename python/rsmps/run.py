@@ -73,6 +73,15 @@ def simulation_params(case: Case) -> dict[str, object]:
     }
 
 
+def spill_params(case: Case, particles: Particles) -> dict[str, object]:
+    """An open tank's `spill_height`: the top of its walls, above which a fluid particle that
+    leaves the domain has spilled over them (the core takes it out of the flow; any other exit
+    stops the run)."""
+    if case.tank.closed:
+        return {}
+    return {"spill_height": float(particles.lattice.inner_max[-1])}
+
+
 def effective_threads(threads: int | None = None) -> int:
     """The number of threads the core will use: `threads`, else RAYON_NUM_THREADS, else CPUs."""
     if threads is not None:
@@ -142,7 +151,7 @@ def create_simulation(
                 particles.positions,
                 np.zeros_like(particles.positions),
                 particles.kind,
-                simulation_params(case),
+                simulation_params(case) | spill_params(case, particles),
                 particles.domain_min.tolist(),
                 particles.domain_max.tolist(),
             )
@@ -178,6 +187,8 @@ class Result:
     wall_time: float
     """s"""
     status: str
+    spilled: int = 0
+    """fluid particles spilled over an open tank's walls (taken out of the flow)"""
 
     def probe(self, name: str) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """(time s, value) of probe `name`, read from results.h5 (value in the probe's units:
@@ -262,6 +273,8 @@ class _Loop:
         self.start = _time.perf_counter()
         self.chunk_step = self.step0
         """step of the last row of /run/chunks"""
+        self.spilled = int(sim.spilled)
+        """fluid particles spilled over the walls so far (noted as the count grows)"""
         self.next_checkpoint = self._checkpoint_due_after(self.t0)
 
     def target(self, i: int) -> float:
@@ -288,7 +301,14 @@ class _Loop:
         if steps > self.chunk_step:
             writer.append_chunk(steps, float(sim.time), wall)
             self.chunk_step = steps
-        writer.set_progress(steps, wall)
+        spilled = int(sim.spilled)
+        if spilled > self.spilled:
+            self.bar.note(
+                f"{spilled} fluid particle(s) spilled over the tank's walls by t = "
+                f"{float(sim.time):.4g} s (taken out of the flow)"
+            )
+            self.spilled = spilled
+        writer.set_progress(steps, wall, spilled)
         writer.flush()
         return int(sim.last_step_stats()["pcg_iterations"]) if steps > 0 else 0
 
@@ -365,4 +385,5 @@ class _Loop:
             steps=writer.steps,
             wall_time=writer.wall_time_s,
             status="completed",
+            spilled=self.spilled,
         )

@@ -41,7 +41,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from rsmps.errors import RsmpsError
-from rsmps.geometry import DUMMY, FLUID
+from rsmps.geometry import FLUID, WALL
 
 if TYPE_CHECKING:
     from rsmps.case import Case
@@ -216,7 +216,7 @@ class SnapshotWriter:
         assert self._h5 is not None, "SnapshotWriter is not open"
         t = float(sim.time)
         kind = np.asarray(sim.kind)
-        keep = kind != DUMMY
+        keep = (kind == FLUID) | (kind == WALL)  # not the dummies, nor spilled particles
         n = int(keep.sum())
         dim = self.case.dimension
         points = np.zeros((n, 3), dtype=np.float32)

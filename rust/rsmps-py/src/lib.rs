@@ -72,6 +72,7 @@ const PARAM_KEYS: &[&str] = &[
     "preconditioner",
     "compressibility",
     "courant_max",
+    "spill_height",
 ];
 
 fn vector<const D: usize>(name: &str, v: &[f64]) -> PyResult<Vector<D>> {
@@ -140,6 +141,7 @@ fn params<const D: usize>(d: &Bound<'_, PyDict>) -> PyResult<Params<D>> {
     opt!("pcg_max_iterations", p.pcg.max_iterations, usize);
     opt!("compressibility", p.compressibility, f64);
     opt!("courant_max", p.courant_max, f64);
+    opt!("spill_height", p.spill_height, f64);
     if let Some(v) = get("gradient_model")? {
         let name: String = v.extract()?;
         p.gradient_model = GradientModel::parse(&name).map_err(to_py)?;
@@ -732,6 +734,12 @@ impl Simulation {
     #[getter]
     fn kind<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<u8>> {
         with_sim!(&self.inner, s, _D => s.kind().iter().map(|k| *k as u8).collect::<Vec<_>>().into_pyarray(py))
+    }
+
+    /// Fluid particles spilled over an open tank's walls so far (kind 3 from then on).
+    #[getter]
+    fn spilled(&self) -> usize {
+        with_sim!(&self.inner, s, _D => s.spilled())
     }
 
     #[getter]

@@ -155,7 +155,7 @@ impl<const D: usize> Simulation<D> {
         let fixed = self.in_caller_order(&self.positions);
         for (i, &c) in state.order.iter().enumerate() {
             let c = c as usize;
-            if kind[c] != Kind::Fluid && fixed[c] != state.positions[i] {
+            if matches!(kind[c], Kind::Wall | Kind::Dummy) && fixed[c] != state.positions[i] {
                 return bad(format!(
                     "{:?} particle {c} is at {:?}, in this simulation at {:?}: not the same tank",
                     kind[c],
@@ -179,7 +179,20 @@ impl<const D: usize> Simulation<D> {
                 w => inverse[w as usize],
             })
             .collect();
-        self.kind = state.order.iter().map(|&c| kind[c as usize]).collect();
+        // The fluid particles of the state outside the domain are those it had spilled.
+        let (lo, hi) = (self.domain_min, self.domain_max);
+        let outside = |x: &crate::Vector<D>| (0..D).any(|d| x[d] < lo[d] || x[d] > hi[d]);
+        self.kind = state
+            .order
+            .iter()
+            .zip(&state.positions)
+            .map(|(&c, x)| match kind[c as usize] {
+                Kind::Fluid | Kind::Spilled if outside(x) => Kind::Spilled,
+                Kind::Spilled => Kind::Fluid,
+                k => k,
+            })
+            .collect();
+        self.spilled = self.kind.iter().filter(|&&k| k == Kind::Spilled).count();
         self.order = state.order;
         self.positions = state.positions;
         self.velocities = state.velocities;

@@ -100,6 +100,10 @@ pub struct Params<const D: usize> {
     pub compressibility: f64,
     /// Largest allowed Courant number `max |u| Δt / l0` before the run stops.
     pub courant_max: f64,
+    /// Height (m, last axis) of an open tank's walls: a fluid particle that leaves the domain
+    /// above it has spilled over them and is taken out of the flow (see `Simulation::spill`);
+    /// every other exit stops the run. Infinite (the default): a closed tank.
+    pub spill_height: f64,
 }
 
 impl<const D: usize> Params<D> {
@@ -127,6 +131,7 @@ impl<const D: usize> Params<D> {
             preconditioner: PreconditionerKind::Multigrid,
             compressibility: 4.5e-10,
             courant_max: 1.0,
+            spill_height: f64::INFINITY,
         }
     }
 
@@ -182,6 +187,13 @@ impl<const D: usize> Params<D> {
                     "must be between 1 and 6 (units of l0)",
                 ));
             }
+        }
+        if self.spill_height.is_nan() {
+            return Err(Error::param(
+                "spill_height",
+                self.spill_height,
+                "must be a number (infinite: a closed tank)",
+            ));
         }
         if self.source_gamma > 1.0 {
             return Err(Error::param(

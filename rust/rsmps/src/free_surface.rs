@@ -2,7 +2,6 @@
 
 use crate::kernel::weight;
 use crate::operators::Particles;
-use crate::particles::Kind;
 use crate::Vector;
 use rayon::prelude::*;
 
@@ -42,7 +41,7 @@ pub fn detect<const D: usize>(
     out: &mut [bool],
 ) {
     out.par_iter_mut().enumerate().for_each(|(i, s)| {
-        *s = if p.kind[i] == Kind::Dummy {
+        *s = if !p.kind[i].has_pressure() {
             false
         } else if n[i] <= t.n_low * n0 {
             true
@@ -60,6 +59,7 @@ mod tests {
     use crate::lattice::LatticeConstants;
     use crate::operators::number_density;
     use crate::operators::tests::lattice;
+    use crate::particles::Kind;
 
     /// A particle on a flat surface (half lattice z ≤ 0) at re = 2.1 l0: the figures
     /// n/n0 = 0.722, |F| = 0.632 in 3D and 0.672, 0.565 in 2D.

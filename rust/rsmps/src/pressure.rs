@@ -19,7 +19,6 @@ use crate::linalg::upper::pad_upper_row;
 use crate::linalg::SymmetricMatrix;
 use crate::operators::{with_pressure, Particles};
 use crate::parallel::DisjointSlice;
-use crate::particles::Kind;
 use crate::Vector;
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -102,7 +101,7 @@ impl<const D: usize> PressureSystem<D> {
         self.row_of.resize(n, u32::MAX);
         self.unknowns.clear();
         for i in 0..n {
-            if p.kind[i] != Kind::Dummy && !surface[i] {
+            if p.kind[i].has_pressure() && !surface[i] {
                 self.row_of[i] = self.unknowns.len() as u32;
                 self.unknowns.push(i as u32);
             } else {

@@ -204,7 +204,7 @@ impl<const D: usize> Simulation<D> {
         let kind = &self.kind;
         self.neighbors
             .build(&self.grid, &self.positions, radius, |i| {
-                kind[i] == Kind::Dummy
+                !kind[i].has_pressure()
             });
         sec.neighbors = lap(&mut clock);
 
@@ -387,6 +387,7 @@ impl<const D: usize> Simulation<D> {
             }
         }
         self.step_count += 1;
+        self.spill();
         self.check()?;
         sec.correction = lap(&mut clock);
 
@@ -428,7 +429,8 @@ impl<const D: usize> Simulation<D> {
     }
 
     /// Stops the run on a non-finite value, an escaped particle or a Courant number beyond the
-    /// limit, naming the first offending particle by its index in the caller's arrays.
+    /// limit, naming the first offending particle by its index in the caller's arrays. Spilled
+    /// particles (parked outside the domain) pass.
     fn check(&self) -> Result<(), Error> {
         let (lo, hi) = (self.domain_min, self.domain_max);
         let umax = self.params.courant_max * self.params.spacing / self.params.time_step;
@@ -436,12 +438,12 @@ impl<const D: usize> Simulation<D> {
         // fails the domain test and a non-finite velocity the speed test): the test of a
         // particle is a few vector instructions instead of a branch per component.
         let umax2 = umax * umax;
-        let bad = |x: &Vector<D>, u: &Vector<D>| {
+        let bad = |x: &Vector<D>, u: &Vector<D>, k: &Kind| {
             let mut ok = u.norm_squared() <= umax2;
             for d in 0..D {
                 ok &= (x[d] >= lo[d]) & (x[d] <= hi[d]);
             }
-            !ok
+            !ok && *k != Kind::Spilled
         };
         // In chunks: an item-by-item parallel search costs more than the test itself.
         let chunk = crate::parallel::CHUNK;
@@ -449,9 +451,14 @@ impl<const D: usize> Simulation<D> {
             .positions
             .par_chunks(chunk)
             .zip(self.velocities.par_chunks(chunk))
+            .zip(self.kind.par_chunks(chunk))
             .enumerate()
-            .filter_map(|(c, (xs, us))| {
-                let k = xs.iter().zip(us).position(|(x, u)| bad(x, u))?;
+            .filter_map(|(c, ((xs, us), ks))| {
+                let k = xs
+                    .iter()
+                    .zip(us)
+                    .zip(ks)
+                    .position(|((x, u), k)| bad(x, u, k))?;
                 Some(c * chunk + k)
             })
             .min();
@@ -544,6 +551,70 @@ mod tests {
                     assert!(m.contains(w) && m.contains("particle 7 "), "{m}");
                 }
             }
+        }
+    }
+
+    /// An open tank's splash: a fluid particle that leaves the domain above the walls' height
+    /// is taken out of the flow (spilled: parked, at rest, without a pressure), and the rest of
+    /// the flow runs on bitwise as without it; one that leaves below that height, or any with a
+    /// closed tank, stops the run.
+    #[test]
+    fn a_particle_leaving_above_the_walls_spills_and_the_flow_runs_on() {
+        let l0 = 0.01;
+        let block: Vec<Vector<2>> = (0..100)
+            .map(|k| Vector::<2>::new((k % 10) as f64 * l0, (k / 10) as f64 * l0))
+            .collect();
+        let (lo, hi) = (Vector::<2>::repeat(-0.1), Vector::<2>::repeat(0.3));
+        let run = |extra: Option<(Vector<2>, Vector<2>)>, spill_height: f64, steps: usize| {
+            let mut params = Params::new(l0, 1e-4, Vector::<2>::new(0.0, -9.81));
+            params.spill_height = spill_height;
+            let mut pos = block.clone();
+            let mut vel = vec![Vector::<2>::zeros(); pos.len()];
+            if let Some((x, u)) = extra {
+                pos.push(x);
+                vel.push(u);
+            }
+            let kind = vec![Kind::Fluid; pos.len()];
+            let mut sim = Simulation::new(params, pos, vel, kind, lo, hi).unwrap();
+            let result = (0..steps).try_for_each(|_| sim.step().map(|_| ()));
+            (sim, result)
+        };
+        // Leaves through the right side of the domain within the first step, 1 m/s outwards.
+        let over = (Vector::<2>::new(0.29995, 0.28), Vector::<2>::new(1.0, 0.0));
+        let (alone, ok) = run(None, 0.25, 3);
+        ok.unwrap();
+        let (sim, ok) = run(Some(over), 0.25, 3);
+        ok.unwrap();
+        assert_eq!(sim.spilled(), 1);
+        let i = sim.order.iter().position(|&c| c == 100).unwrap();
+        assert_eq!(sim.kind[i], Kind::Spilled);
+        assert_eq!(
+            (sim.positions[i], sim.velocities[i], sim.pressure[i]),
+            (sim.park(), Vector::<2>::zeros(), 0.0)
+        );
+        assert!((sim.park()[1] - hi[1]).abs() > sim.params.max_radius());
+        let flow = |s: &Simulation<2>| -> Vec<[u64; 3]> {
+            let mut v: Vec<(u32, [u64; 3])> = (0..s.len())
+                .filter(|&k| s.kind[k] == Kind::Fluid)
+                .map(|k| {
+                    let (x, p) = (s.positions[k], s.pressure[k]);
+                    (s.order[k], [x[0].to_bits(), x[1].to_bits(), p.to_bits()])
+                })
+                .collect();
+            v.sort_by_key(|e| e.0);
+            v.into_iter().map(|e| e.1).collect()
+        };
+        assert_eq!(flow(&sim), flow(&alone));
+        // Below the walls' height, or in a closed tank: the run stops.
+        let through = (Vector::<2>::new(0.29995, 0.2), Vector::<2>::new(1.0, 0.0));
+        for (extra, h) in [(through, 0.25), (over, f64::INFINITY)] {
+            let (sim, result) = run(Some(extra), h, 1);
+            let m = result.unwrap_err().to_string();
+            assert!(
+                m.contains("left the tank domain") && m.contains("particle 100 "),
+                "{m}"
+            );
+            assert_eq!(sim.spilled(), 0);
         }
     }
 
