@@ -85,7 +85,12 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
     "tank": {
         "size": Key("vector", "m", REQUIRED, "[L, B, H] in 3D, [L, H] in 2D", POSITIVE),
-        "closed": Key("bool", "", True, "a roof wall at z = H"),
+        "closed": Key(
+            "bool",
+            "",
+            True,
+            "a roof wall at z = H (open: fluid that splashes over the walls is spilled)",
+        ),
     },
     "fluid": {
         "depth": Key("float", "m", ABSENT, "fill to this depth (exclusive with blocks)", POSITIVE),

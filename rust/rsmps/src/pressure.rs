@@ -113,9 +113,9 @@ impl<const D: usize> PressureSystem<D> {
         // Row lengths from the bounds: the neighbours after the particle in the upper triangle
         // (rows are numbered in particle order), the diagonal and every neighbour within the
         // kept radius in the preconditioner's rows, stored padded (see `csr::ROW_MULTIPLE`);
-        // the neighbours on the free surface leave explicit zeros behind. A pass of its own that counted the
-        // unknowns among the neighbours cost 3 ms per step at B2, the zeros (rows next to the
-        // surface) 1–2 % more entries.
+        // the neighbours on the free surface leave explicit zeros behind. A pass of its own
+        // that counted the unknowns among the neighbours cost 3 ms per step at B2, the zeros
+        // (rows next to the surface) 1–2 % more entries.
         self.grounded.resize(rows, false);
         self.rhs.resize(rows, 0.0);
         let SymmetricMatrix { upper, rows: full } = &mut self.matrix;

@@ -12,8 +12,9 @@
 //! symmetric positive definite. One application is a cycle with damped-Jacobi smoothing, an
 //! over-corrected coarse correction and a dense Cholesky solve on the coarsest level: a V-cycle
 //! down to level 1, a K-cycle below (each level solved by two flexible-CG steps preconditioned by
-//! its own cycle, [`MultigridParams::krylov_from`]). Every loop is a gather and every dot product
-//! a chunked reduction, so the result does not depend on the thread count.
+//! its own cycle, [`MultigridParams::krylov_from`]). The hierarchy is built for the pressure
+//! matrix's near couplings only ([`MultigridParams::kept_radius`]). Every loop is a gather and
+//! every dot product a chunked reduction, so the result does not depend on the thread count.
 
 use super::chunk_sums::prefetch;
 use super::csr::{pad_row, padded_len, Csr, CsrMatrix, Entry};
@@ -144,8 +145,9 @@ impl<const D: usize> Multigrid<D> {
         (1..self.n_levels).map(|k| self.levels[k].a.nnz()).collect()
     }
 
-    /// Builds the hierarchy for the system's matrix `sys` (from its full rows; the inverse
-    /// diagonal from its upper triangle's `f64` diagonal) whose unknown `i` has lattice
+    /// Builds the hierarchy for the system's matrix `sys` (from its full rows, which may leave
+    /// far couplings lumped onto the diagonal, see [`MultigridParams::kept_radius`]; the
+    /// smoother's diagonal is theirs) whose unknown `i` has lattice
     /// coordinates `coords[i]` (doubled signed offsets from the centre, see the module docs).
     /// `reach` bounds the coupling distance in lattice units (the Laplacian radius / l0).
     pub fn setup(&mut self, sys: &SymmetricMatrix, coords: &[[i32; D]], reach: f64) {

@@ -9,7 +9,10 @@ use super::upper::UpperCsr;
 /// [`Stored`] precision, which the multigrid's Galerkin product and its finest smoother read
 /// (there full rows are faster: the coarse matrices are built row by row, and a product of rows
 /// that sit in the cache is bound by its instructions, which the upper triangle's scatter adds
-/// to).
+/// to). The pressure equation's full rows are the preconditioner's own matrix: only the
+/// entries of the near neighbours, the others lumped onto the diagonal
+/// ([`super::multigrid::MultigridParams::kept_radius`]); [`SymmetricMatrix::from_full`] keeps
+/// every entry.
 #[derive(Debug, Clone, Default)]
 pub struct SymmetricMatrix {
     pub upper: UpperCsr,
