@@ -13,10 +13,13 @@ drains) within an RMS of 10 % of their measured maximum over 0-2 s. H1 and H3 (b
 obstacle and in the returning flow) and the peak pressures are printed only: at 20 mm a
 sensor's 42 mm radius smooths the peaks, and the splash over the obstacle is under-resolved.
 
-Measured at l0 = 20 mm (this test, 800f0c9): the run stops at t = 0.75 s, a splash particle
-having left the open tank over its side wall (the xfail below). At l0 = 40 mm (`--spacing
-0.04`, not this test): arrival +18.5 % (0.467 s against
-0.394 s), RMS H1 20.3 %, H2 7.7 %, H3 21.6 %, H4 2.8 %.
+Measured at l0 = 20 mm (this test): until particles that splash over the open tank's walls were
+taken out of the flow (spilled, 9ef5cd3) the run stopped at t = 0.75 s, one having left over a
+side wall. Now it runs through: arrival +10.4 % (0.435 s against 0.394 s, the xfail below: the
+bound of 10 % stays as fixed), RMS H1 19.6 %, H2 7.6 %, H3 19.0 %, H4 3.9 %; peak P1 51.8 kPa
+against 11.2 kPa (a lone impact spike). At l0 = 40 mm (`--spacing 0.04`, not this test):
+arrival +18.5 % (0.467 s), RMS H1 20.3 %, H2 7.7 %, H3 21.6 %, H4 2.8 %: the arrival converges
+towards the experiment with the resolution.
 
 Slow: about 4,000 steps of 174,000 particles (15-25 minutes on two cores).
 """
@@ -55,10 +58,9 @@ def arrival(t: np.ndarray, p: np.ndarray, threshold: float = 1000.0) -> float:
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
-    raises=rsmps.SolverError,
-    reason="at 20 mm a splash particle leaves the open tank over its side wall at t = 0.75 s "
-    "(y = -0.55 m, z = 1.18 m) and the run stops; an open tank needs particles that leave it "
-    "taken out of the run instead (measured at 800f0c9; the 40 mm run completes)",
+    raises=AssertionError,
+    reason="at 20 mm the front reaches P1 10.4 % after the experiment (0.435 s against 0.394 s; "
+    "bound 10 %), measured at 9ef5cd3; the water heights H2 and H4 pass",
 )
 def test_spheric2_front_arrival_and_water_heights(tmp_path: Path) -> None:
     exp = np.loadtxt(data_dir("spheric_test2_kleefsman_dambreak3d") / "test_case_2_exp_data.dat",

@@ -30,6 +30,7 @@ pub mod particles;
 pub mod pressure;
 pub mod probes;
 pub mod simulation;
+pub mod spill;
 pub mod step;
 #[cfg(test)]
 mod test_rng;

@@ -13,7 +13,6 @@ use crate::pressure::PressureSystem;
 use crate::probes::{ElevationProbe, ForceProbe, PressureProbe, Probe, ProbeSet};
 use crate::step::{PhaseTimes, StepRecord, StepStats};
 use crate::Vector;
-use rayon::prelude::*;
 
 /// Reference constants of the full lattice, one per radius.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -144,61 +143,7 @@ fn nearest_walls<const D: usize>(
         .collect()
 }
 
-/// The cell grid's upper corner: the domain's, raised on the last axis by two cells, where
-/// spilled particles are parked (see [`Simulation::park`]).
-fn grid_top<const D: usize>(mut domain_max: Vector<D>, radius: f64) -> Vector<D> {
-    domain_max[D - 1] += 2.0 * radius;
-    domain_max
-}
-
 impl<const D: usize> Simulation<D> {
-    /// Where spilled particles wait: above the middle of the domain's top, 1.5 neighbour radii
-    /// out of it, so that no particle of the flow (which stays in the domain) has them for
-    /// neighbours, and inside the cell grid, so that the grid holds every particle.
-    pub(crate) fn park(&self) -> Vector<D> {
-        let mut x = (self.domain_min + self.domain_max) * 0.5;
-        x[D - 1] = self.domain_max[D - 1] + 1.5 * self.params.max_radius();
-        x
-    }
-
-    /// Fluid particles spilled over an open tank's walls so far.
-    pub fn spilled(&self) -> usize {
-        self.spilled
-    }
-
-    /// Takes out of the flow every fluid particle that has left the domain above the walls'
-    /// height (`Params::spill_height`): an open tank's splash that went over them. It becomes
-    /// [`Kind::Spilled`], at rest at [`Simulation::park`], without a pressure; every operator
-    /// leaves it out (it has no neighbour list and no particle of the flow comes near it).
-    /// Particles are taken in index order, so the result is the same for any thread count.
-    pub(crate) fn spill(&mut self) {
-        let h = self.params.spill_height;
-        if h == f64::INFINITY {
-            return;
-        }
-        let (lo, hi) = (self.domain_min, self.domain_max);
-        let (kind, positions) = (&self.kind, &self.positions);
-        let gone: Vec<usize> = (0..positions.len())
-            .into_par_iter()
-            .with_min_len(crate::parallel::CHUNK)
-            .filter(|&i| {
-                let x = &positions[i];
-                kind[i] == Kind::Fluid
-                    && x[D - 1] > h
-                    && x.iter().all(|v| v.is_finite())
-                    && (0..D).any(|d| x[d] < lo[d] || x[d] > hi[d])
-            })
-            .collect();
-        let park = self.park();
-        for &i in &gone {
-            self.kind[i] = Kind::Spilled;
-            self.positions[i] = park;
-            self.velocities[i] = Vector::<D>::zeros();
-            self.pressure[i] = 0.0;
-        }
-        self.spilled += gone.len();
-    }
-
     /// A simulation of the given particles (all arrays of equal length) in the box
     /// `[domain_min, domain_max]` (m), which must contain every particle.
     pub fn new(
@@ -255,7 +200,11 @@ impl<const D: usize> Simulation<D> {
             lambda: lap.lambda,
         };
         let radius = params.max_radius();
-        let mut grid = CellGrid::new(domain_min, grid_top(domain_max, radius), radius);
+        let mut grid = CellGrid::new(
+            domain_min,
+            crate::spill::grid_top(domain_max, radius),
+            radius,
+        );
         let mut neighbors = NeighborList::default();
         grid.build(&positions)
             .expect("particles were checked to lie inside the domain");

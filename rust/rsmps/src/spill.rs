@@ -1,0 +1,139 @@
+//! Open tanks: fluid that splashes over the walls leaves the flow.
+//!
+//! A fluid particle found outside the domain above the walls' height (`Params::spill_height`)
+//! at the end of a step has gone over them. It becomes [`Kind::Spilled`] and waits at rest,
+//! without a pressure, at a point above the domain that no particle of the flow comes near,
+//! inside the cell grid (which reaches two cells above the domain for it): it has no neighbour
+//! list and is in none, so every operator, probe and snapshot leaves it out. Every other exit
+//! (through a wall or the floor, or from a closed tank) stays an error of the end-of-step check.
+
+use crate::particles::Kind;
+use crate::simulation::Simulation;
+use crate::Vector;
+use rayon::prelude::*;
+
+/// The cell grid's upper corner: the domain's, raised on the last axis by two cells, where
+/// spilled particles are parked (see [`Simulation::park`]).
+pub(crate) fn grid_top<const D: usize>(mut domain_max: Vector<D>, radius: f64) -> Vector<D> {
+    domain_max[D - 1] += 2.0 * radius;
+    domain_max
+}
+
+impl<const D: usize> Simulation<D> {
+    /// Where spilled particles wait: above the middle of the domain's top, 1.5 neighbour radii
+    /// out of it, so that no particle of the flow (which stays in the domain) has them for
+    /// neighbours, and inside the cell grid, so that the grid holds every particle.
+    pub(crate) fn park(&self) -> Vector<D> {
+        let mut x = (self.domain_min + self.domain_max) * 0.5;
+        x[D - 1] = self.domain_max[D - 1] + 1.5 * self.params.max_radius();
+        x
+    }
+
+    /// Fluid particles spilled over an open tank's walls so far.
+    pub fn spilled(&self) -> usize {
+        self.spilled
+    }
+
+    /// Takes out of the flow every fluid particle that has left the domain above the walls'
+    /// height (`Params::spill_height`): an open tank's splash that went over them. It becomes
+    /// [`Kind::Spilled`], at rest at [`Simulation::park`], without a pressure; every operator
+    /// leaves it out (it has no neighbour list and no particle of the flow comes near it).
+    /// Particles are taken in index order, so the result is the same for any thread count.
+    pub(crate) fn spill(&mut self) {
+        let h = self.params.spill_height;
+        if h == f64::INFINITY {
+            return;
+        }
+        let (lo, hi) = (self.domain_min, self.domain_max);
+        let (kind, positions) = (&self.kind, &self.positions);
+        let gone: Vec<usize> = (0..positions.len())
+            .into_par_iter()
+            .with_min_len(crate::parallel::CHUNK)
+            .filter(|&i| {
+                let x = &positions[i];
+                kind[i] == Kind::Fluid
+                    && x[D - 1] > h
+                    && x.iter().all(|v| v.is_finite())
+                    && (0..D).any(|d| x[d] < lo[d] || x[d] > hi[d])
+            })
+            .collect();
+        let park = self.park();
+        for &i in &gone {
+            self.kind[i] = Kind::Spilled;
+            self.positions[i] = park;
+            self.velocities[i] = Vector::<D>::zeros();
+            self.pressure[i] = 0.0;
+        }
+        self.spilled += gone.len();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Params;
+
+    /// An open tank's splash: a fluid particle that leaves the domain above the walls' height
+    /// is taken out of the flow (spilled: parked, at rest, without a pressure), and the rest of
+    /// the flow runs on bitwise as without it; one that leaves below that height, or any with a
+    /// closed tank, stops the run.
+    #[test]
+    fn a_particle_leaving_above_the_walls_spills_and_the_flow_runs_on() {
+        let l0 = 0.01;
+        let block: Vec<Vector<2>> = (0..100)
+            .map(|k| Vector::<2>::new((k % 10) as f64 * l0, (k / 10) as f64 * l0))
+            .collect();
+        let (lo, hi) = (Vector::<2>::repeat(-0.1), Vector::<2>::repeat(0.3));
+        let run = |extra: Option<(Vector<2>, Vector<2>)>, spill_height: f64, steps: usize| {
+            let mut params = Params::new(l0, 1e-4, Vector::<2>::new(0.0, -9.81));
+            params.spill_height = spill_height;
+            let mut pos = block.clone();
+            let mut vel = vec![Vector::<2>::zeros(); pos.len()];
+            if let Some((x, u)) = extra {
+                pos.push(x);
+                vel.push(u);
+            }
+            let kind = vec![Kind::Fluid; pos.len()];
+            let mut sim = Simulation::new(params, pos, vel, kind, lo, hi).unwrap();
+            let result = (0..steps).try_for_each(|_| sim.step().map(|_| ()));
+            (sim, result)
+        };
+        // Leaves through the right side of the domain within the first step, 1 m/s outwards.
+        let over = (Vector::<2>::new(0.29995, 0.28), Vector::<2>::new(1.0, 0.0));
+        let (alone, ok) = run(None, 0.25, 3);
+        ok.unwrap();
+        let (sim, ok) = run(Some(over), 0.25, 3);
+        ok.unwrap();
+        assert_eq!(sim.spilled(), 1);
+        let i = sim.order.iter().position(|&c| c == 100).unwrap();
+        assert_eq!(sim.kind[i], Kind::Spilled);
+        assert_eq!(
+            (sim.positions[i], sim.velocities[i], sim.pressure[i]),
+            (sim.park(), Vector::<2>::zeros(), 0.0)
+        );
+        assert!((sim.park()[1] - hi[1]).abs() > sim.params.max_radius());
+        let flow = |s: &Simulation<2>| -> Vec<[u64; 3]> {
+            let mut v: Vec<(u32, [u64; 3])> = (0..s.len())
+                .filter(|&k| s.kind[k] == Kind::Fluid)
+                .map(|k| {
+                    let (x, p) = (s.positions[k], s.pressure[k]);
+                    (s.order[k], [x[0].to_bits(), x[1].to_bits(), p.to_bits()])
+                })
+                .collect();
+            v.sort_by_key(|e| e.0);
+            v.into_iter().map(|e| e.1).collect()
+        };
+        assert_eq!(flow(&sim), flow(&alone));
+        // Below the walls' height, or in a closed tank: the run stops.
+        let through = (Vector::<2>::new(0.29995, 0.2), Vector::<2>::new(1.0, 0.0));
+        for (extra, h) in [(through, 0.25), (over, f64::INFINITY)] {
+            let (sim, result) = run(Some(extra), h, 1);
+            let m = result.unwrap_err().to_string();
+            assert!(
+                m.contains("left the tank domain") && m.contains("particle 100 "),
+                "{m}"
+            );
+            assert_eq!(sim.spilled(), 0);
+        }
+    }
+}
