@@ -38,9 +38,9 @@ if TYPE_CHECKING:
     from rsmps.case import Case
 
 FLUID, WALL, DUMMY = 0, 1, 2
-SPILLED = 3
-"""A fluid particle spilled over an open tank's walls: out of the flow (the core's kind)."""
 """Particle kinds, as the core expects them (docs/core-api.md)."""
+SPILLED = 3
+"""The core's kind of a fluid particle spilled over an open tank's walls (out of the flow)."""
 
 LATTICE_TOLERANCE = 1e-6
 """Tolerance in l0 of the 'multiple of l0' check and of the strict fluid-region tests."""

@@ -124,6 +124,20 @@ mod tests {
             v.into_iter().map(|e| e.1).collect()
         };
         assert_eq!(flow(&sim), flow(&alone));
+        // Restored from a checkpoint into a fresh simulation, the parked particle is spilled
+        // again, and the run goes on as straight through.
+        let (mut straight, ok) = run(Some(over), 0.25, 3);
+        ok.unwrap();
+        let (mut restored, ok) = run(Some(over), 0.25, 0);
+        ok.unwrap();
+        restored.restore(straight.checkpoint()).unwrap();
+        assert_eq!(restored.spilled(), 1);
+        for s in [&mut straight, &mut restored] {
+            s.step().unwrap();
+        }
+        assert_eq!(flow(&restored), flow(&straight));
+        let parked = |s: &Simulation<2>| s.kind.iter().filter(|&&k| k == Kind::Spilled).count();
+        assert_eq!((parked(&restored), restored.spilled()), (1, 1));
         // Below the walls' height, or in a closed tank: the run stops.
         let through = (Vector::<2>::new(0.29995, 0.2), Vector::<2>::new(1.0, 0.0));
         for (extra, h) in [(through, 0.25), (over, f64::INFINITY)] {
