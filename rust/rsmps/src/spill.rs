@@ -1,7 +1,8 @@
 //! Open tanks: fluid that splashes over the walls leaves the flow.
 //!
 //! A fluid particle found outside the domain above the walls' height (`Params::spill_height`)
-//! at the end of a step has gone over them. It becomes [`Kind::Spilled`] and waits at rest,
+//! at the end of a step (looked for when the end-of-step check finds a particle out of
+//! bounds) has gone over them. It becomes [`Kind::Spilled`] and waits at rest,
 //! without a pressure, at a point above the domain that no particle of the flow comes near,
 //! inside the cell grid (which reaches two cells above the domain for it): it has no neighbour
 //! list and is in none, so every operator, probe and snapshot leaves it out. Every other exit
@@ -39,10 +40,11 @@ impl<const D: usize> Simulation<D> {
     /// [`Kind::Spilled`], at rest at [`Simulation::park`], without a pressure; every operator
     /// leaves it out (it has no neighbour list and no particle of the flow comes near it).
     /// Particles are taken in index order, so the result is the same for any thread count.
-    pub(crate) fn spill(&mut self) {
+    /// Returns how many it took.
+    pub(crate) fn spill(&mut self) -> usize {
         let h = self.params.spill_height;
         if h == f64::INFINITY {
-            return;
+            return 0;
         }
         let (lo, hi) = (self.domain_min, self.domain_max);
         let (kind, positions) = (&self.kind, &self.positions);
@@ -65,6 +67,7 @@ impl<const D: usize> Simulation<D> {
             self.pressure[i] = 0.0;
         }
         self.spilled += gone.len();
+        gone.len()
     }
 }
 

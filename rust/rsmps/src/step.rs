@@ -387,8 +387,13 @@ impl<const D: usize> Simulation<D> {
             }
         }
         self.step_count += 1;
-        self.spill();
-        self.check()?;
+        // A spill is looked for only when the check finds a particle out of bounds (a pass
+        // over the particles of its own every step would find nothing almost always).
+        let mut checked = self.check();
+        if checked.is_err() && self.spill() > 0 {
+            checked = self.check();
+        }
+        checked?;
         sec.correction = lap(&mut clock);
 
         // 7. Probes.
