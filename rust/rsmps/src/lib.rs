@@ -25,6 +25,7 @@ pub mod linalg;
 pub mod motion;
 pub mod neighbors;
 pub mod operators;
+pub mod pair_lanes;
 pub mod parallel;
 pub mod particles;
 pub mod pressure;

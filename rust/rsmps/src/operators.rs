@@ -10,6 +10,7 @@
 use crate::config::GradientModel;
 use crate::kernel::weight;
 use crate::neighbors::NeighborList;
+use crate::pair_lanes::{self, DensityRadii, Rows};
 use crate::particles::Kind;
 use crate::Vector;
 use rayon::prelude::*;
@@ -29,6 +30,14 @@ impl<const D: usize> Particles<'_, D> {
 
     pub fn is_empty(&self) -> bool {
         self.positions.is_empty()
+    }
+
+    /// The positions and neighbour rows, for the four-lane pair sums.
+    pub fn rows(&self) -> Rows<'_, D> {
+        Rows {
+            positions: self.positions,
+            neighbors: self.neighbors,
+        }
     }
 
     /// Calls `f(j, r_ij_vector, r_ij)` for each neighbour `j` of `i` with `r < re` whose
@@ -79,18 +88,18 @@ pub fn number_density<const D: usize>(p: Particles<D>, re: f64, out: &mut [f64])
     });
 }
 
-/// Number density (as [`number_density`], radius `re`) and the velocity divergence (as
-/// [`divergence`], radius `re_div` with its `n0_div`) at every non-dummy particle, in one pass
-/// over the neighbours: the step needs both at the same positions `r*`. Bitwise equal to the two
-/// separate operators. The same pass counts into `with_pressure[i]` the neighbours within
-/// `re_count` that carry a pressure (fluid and wall; 0 at dummies), of them those after `i` in
-/// particle order, and those within `re_kept ≤ re_count`: the pressure equation's rows,
+/// Number density (as [`number_density`], radius `radii.re`) and the velocity divergence (as
+/// [`divergence`], radius `radii.re_div` with its `n0_div`) at every non-dummy particle, in one pass
+/// over the neighbours: the step needs both at the same positions `r*`. Summed in four lanes
+/// ([`pair_lanes`]), so equal to the two separate operators up to rounding. The same pass counts into `with_pressure[i]` the neighbours within
+/// `radii.re_count` that carry a pressure (fluid and wall; 0 at dummies), of them those after `i` in
+/// particle order, and those within `radii.re_kept ≤ re_count`: the pressure equation's rows,
 /// assembled at the same positions, have at most that many off-diagonal entries, that many
 /// right of the diagonal, and that many in the preconditioner's rows.
 #[allow(clippy::too_many_arguments)]
 pub fn number_density_and_divergence<const D: usize>(
     p: Particles<D>,
-    (re, re_div, re_count, re_kept): (f64, f64, f64, f64),
+    radii: DensityRadii,
     n0_div: f64,
     velocity: &[Vector<D>],
     density: &mut [f64],
@@ -98,37 +107,22 @@ pub fn number_density_and_divergence<const D: usize>(
     with_pressure: &mut [[u32; 3]],
 ) {
     let c = D as f64 / n0_div;
-    let (re2, rd2, rc2) = (re * re, re_div * re_div, re_count * re_count);
-    let rk2 = re_kept * re_kept;
+    let rows = p.rows();
     density
         .par_iter_mut()
         .zip(div.par_iter_mut())
         .zip(with_pressure.par_iter_mut())
         .enumerate()
         .for_each(|(i, ((n, dv), np))| {
-            let (mut sn, mut sd, mut count, mut after, mut kept) = (0.0, 0.0, 0, 0, 0);
-            if p.kind[i].has_pressure() {
-                let ui = velocity[i];
-                p.for_each_within(i, re.max(re_div).max(re_count), all, |j, d, r| {
-                    let r2 = d.norm_squared();
-                    let w = weight(r, re);
-                    if r2 < re2 {
-                        sn += w;
-                    }
-                    if r2 < rd2 {
-                        // One kernel division per pair where the radii are equal (the default).
-                        let wd = if re_div == re { w } else { weight(r, re_div) };
-                        sd += (velocity[j] - ui).dot(&d) / (r * r) * wd;
-                    }
-                    let counted = (r2 < rc2 && p.kind[j].has_pressure()) as u32;
-                    count += counted;
-                    after += counted * (j > i) as u32;
-                    kept += counted * (r2 < rk2) as u32;
-                });
-            }
+            let (sn, sd, counts) = if p.kind[i].has_pressure() {
+                let unknown = |j: usize| p.kind[j].has_pressure();
+                pair_lanes::density_divergence(rows, i, radii, velocity, unknown)
+            } else {
+                (0.0, 0.0, [0; 3])
+            };
             *n = sn;
             *dv = sd * c;
-            *np = [count, after, kept];
+            *np = counts;
         });
 }
 
@@ -144,12 +138,11 @@ pub fn laplacian_vector<const D: usize>(
 ) {
     let c = 2.0 * D as f64 / (n0 * lambda);
     out.par_iter_mut().enumerate().for_each(|(i, o)| {
-        let mut s = Vector::<D>::zeros();
-        if p.kind[i] == Kind::Fluid {
-            let fi = field[i];
-            p.for_each_within(i, re, all, |j, _, r| s += (field[j] - fi) * weight(r, re));
-        }
-        *o = s * c;
+        *o = if p.kind[i] == Kind::Fluid {
+            pair_lanes::laplacian(p.rows(), i, re, field) * c
+        } else {
+            Vector::<D>::zeros()
+        };
     });
 }
 
@@ -172,14 +165,7 @@ pub fn gradient<const D: usize>(
             *o = Vector::<D>::zeros();
             return;
         }
-        let (mut pf, mut f) = (Vector::<D>::zeros(), Vector::<D>::zeros());
-        let mut m = field[i];
-        p.for_each_within(i, re, all, |j, d, r| {
-            let fij = d * (weight(r, re) / (r * r));
-            pf += fij * field[j];
-            f += fij;
-            m = m.min(field[j]);
-        });
+        let (pf, f, m) = pair_lanes::gradient(p.rows(), i, re, field);
         let reference = match model {
             GradientModel::Sum => -field[i],
             GradientModel::Difference => field[i],
@@ -268,7 +254,8 @@ pub(crate) mod tests {
         // divergence of u = x (∇·u = D)
         let mut div = vec![0.0; pos.len()];
         divergence(p, re, lc.n0, &pos, &mut div);
-        // the fused pass gives bitwise the same, with radii that differ and a field that varies
+        // the fused pass gives the same up to the rounding of its order, with radii that
+        // differ and a field that varies
         let u: Vec<Vector<D>> = pos.iter().map(|x| x.map(|c| (37.0 * c).sin())).collect();
         for (rn, rd) in [(re, re), (re, 0.8 * re), (0.9 * re, re)] {
             let (mut n1, mut d1) = (vec![0.0; pos.len()], vec![0.0; pos.len()]);
@@ -276,11 +263,22 @@ pub(crate) mod tests {
             divergence(p, rd, 1.7, &u, &mut d1);
             let (mut n2, mut d2) = (vec![1.0; pos.len()], vec![1.0; pos.len()]);
             let mut count = vec![[7; 3]; pos.len()];
-            let (rc, rk) = (0.95 * re, 0.7 * re);
-            let radii = (rn, rd, rc, rk);
+            let radii = DensityRadii {
+                re: rn,
+                re_div: rd,
+                re_count: 0.95 * re,
+                re_kept: 0.7 * re,
+            };
             number_density_and_divergence(p, radii, 1.7, &u, &mut n2, &mut d2, &mut count);
-            assert!(n1.iter().zip(&n2).all(|(a, b)| a.to_bits() == b.to_bits()));
-            assert!(d1.iter().zip(&d2).all(|(a, b)| a.to_bits() == b.to_bits()));
+            let close = |a: &[f64], b: &[f64]| {
+                let scale = a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                a.iter().zip(b).all(|(x, y)| (x - y).abs() <= 1e-13 * scale)
+            };
+            assert!(
+                close(&n1, &n2) && close(&d1, &d2),
+                "fused pass, radii {rn} {rd}"
+            );
+            let (rc, rk) = (radii.re_count, radii.re_kept);
             for (i, &c) in count.iter().enumerate() {
                 let within = |j: usize, r: f64| j != i && (pos[j] - pos[i]).norm() < r;
                 let want = [

@@ -7,6 +7,7 @@ use crate::error::Error;
 use crate::free_surface::{self, SurfaceThresholds};
 use crate::motion;
 use crate::operators::{self, Particles};
+use crate::pair_lanes::DensityRadii;
 use crate::particles::Kind;
 use crate::pressure::PpeCoefficients;
 use crate::simulation::Simulation;
@@ -127,12 +128,12 @@ impl<const D: usize> Simulation<D> {
         self.pressure_neighbors.resize(n, [0; 3]);
         operators::number_density_and_divergence(
             p,
-            (
+            DensityRadii {
                 re,
-                self.params.re_gradient * l0,
-                self.params.re_laplacian * l0,
-                self.kept_radius(),
-            ),
+                re_div: self.params.re_gradient * l0,
+                re_count: self.params.re_laplacian * l0,
+                re_kept: self.kept_radius(),
+            },
             self.constants.n0_gradient,
             &self.velocities,
             &mut self.number_density,

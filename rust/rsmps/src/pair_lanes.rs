@@ -1,0 +1,654 @@
+//! The sums of the pair loops over a neighbour row, four pairs at a time.
+//!
+//! The number density, velocity divergence, viscous Laplacian and pressure gradient each sum a
+//! term over the neighbours of a particle, and each term needs the pair's square root and one or
+//! two divisions (the kernel's, and `1/r²`): scalar code waits on the divider (about 14 cycles
+//! a pair on the development machine) whatever else it does. Summed in four lanes the divider
+//! takes four pairs at once. The order is that of the sparse products
+//! ([`crate::linalg::chunk_sums`]): lane `k` is the partial sum over the row's entries `k mod 4`
+//! of its whole chunks of four, the lanes are combined as `(s0 + s1) + (s2 + s3)`, then the
+//! remaining entries are added one by one. Every lane repeats the scalar arithmetic of one pair
+//! (no fused multiply-adds), and a term outside its radius adds an exact `+0`, so the scalar
+//! path (CPUs without AVX2, and the reference of the tests) gives bitwise the same sums.
+
+use crate::kernel::weight;
+use crate::neighbors::NeighborList;
+use crate::Vector;
+
+/// The positions and the neighbour rows a pair loop reads.
+#[derive(Clone, Copy)]
+pub struct Rows<'a, const D: usize> {
+    pub positions: &'a [Vector<D>],
+    pub neighbors: &'a NeighborList,
+}
+
+/// `(r_j − r_i, |r_j − r_i|², |r_j − r_i|)` as the scalar loops compute them.
+#[inline(always)]
+fn offset<const D: usize>(xj: &Vector<D>, xi: &Vector<D>) -> (Vector<D>, f64, f64) {
+    let d = xj - xi;
+    let r2 = d.norm_squared();
+    (d, r2, r2.sqrt())
+}
+
+/// `(s0 + s1) + (s2 + s3)`.
+#[inline(always)]
+fn combine(s: [f64; 4]) -> f64 {
+    (s[0] + s[1]) + (s[2] + s[3])
+}
+
+/// The least of `a` and `b` as the AVX2 `min` takes it: `a` if `a < b`, else `b`.
+#[inline(always)]
+fn lane_min(a: f64, b: f64) -> f64 {
+    if a < b {
+        a
+    } else {
+        b
+    }
+}
+
+/// The gradient's sums at particle `i`: `(Σ p_j f_ij, Σ f_ij, min(p_i, min_j p_j))` with
+/// `f_ij = (r_j − r_i) W(r_ij) / r_ij²` over the neighbours closer than `re` (kernel radius
+/// `re`).
+pub fn gradient<const D: usize>(
+    p: Rows<D>,
+    i: usize,
+    re: f64,
+    field: &[f64],
+) -> (Vector<D>, Vector<D>, f64) {
+    #[cfg(target_arch = "x86_64")]
+    if crate::cpu::has_avx2() {
+        // SAFETY: the CPU has AVX2 (checked).
+        return unsafe { avx2::gradient(p, i, re, field) };
+    }
+    gradient_scalar(p, i, re, field)
+}
+
+/// [`gradient`] in scalar code.
+pub fn gradient_scalar<const D: usize>(
+    p: Rows<D>,
+    i: usize,
+    re: f64,
+    field: &[f64],
+) -> (Vector<D>, Vector<D>, f64) {
+    let (row, xi, re2) = (p.neighbors.of(i), p.positions[i], re * re);
+    let mut lanes = [(Vector::<D>::zeros(), Vector::<D>::zeros(), field[i]); 4];
+    let term = |j: usize| {
+        let (d, r2, r) = offset(&p.positions[j], &xi);
+        (r2 < re2).then(|| (d * (weight(r, re) / (r * r)), field[j]))
+    };
+    let mut chunks = row.chunks_exact(4);
+    for c in &mut chunks {
+        for (l, s) in lanes.iter_mut().enumerate() {
+            if let Some((fij, fj)) = term(c[l] as usize) {
+                s.0 += fij * fj;
+                s.1 += fij;
+                s.2 = lane_min(s.2, fj);
+            }
+        }
+    }
+    let mut pf = Vector::<D>::from_fn(|a, _| combine(lanes.map(|s| s.0[a])));
+    let mut f = Vector::<D>::from_fn(|a, _| combine(lanes.map(|s| s.1[a])));
+    let mut m = lane_min(
+        lane_min(lanes[0].2, lanes[1].2),
+        lane_min(lanes[2].2, lanes[3].2),
+    );
+    for &j in chunks.remainder() {
+        if let Some((fij, fj)) = term(j as usize) {
+            pf += fij * fj;
+            f += fij;
+            m = lane_min(m, fj);
+        }
+    }
+    (pf, f, m)
+}
+
+/// The viscous Laplacian's sum at particle `i`: `Σ (u_j − u_i) W(r_ij)` over the neighbours
+/// closer than `re`.
+pub fn laplacian<const D: usize>(p: Rows<D>, i: usize, re: f64, field: &[Vector<D>]) -> Vector<D> {
+    #[cfg(target_arch = "x86_64")]
+    if crate::cpu::has_avx2() {
+        // SAFETY: the CPU has AVX2 (checked).
+        return unsafe { avx2::laplacian(p, i, re, field) };
+    }
+    laplacian_scalar(p, i, re, field)
+}
+
+/// [`laplacian`] in scalar code.
+pub fn laplacian_scalar<const D: usize>(
+    p: Rows<D>,
+    i: usize,
+    re: f64,
+    field: &[Vector<D>],
+) -> Vector<D> {
+    let (row, xi, re2, fi) = (p.neighbors.of(i), p.positions[i], re * re, field[i]);
+    let term = |j: usize| {
+        let (_, r2, r) = offset(&p.positions[j], &xi);
+        (r2 < re2).then(|| (field[j] - fi) * weight(r, re))
+    };
+    let mut lanes = [Vector::<D>::zeros(); 4];
+    let mut chunks = row.chunks_exact(4);
+    for c in &mut chunks {
+        for (l, s) in lanes.iter_mut().enumerate() {
+            if let Some(t) = term(c[l] as usize) {
+                *s += t;
+            }
+        }
+    }
+    let mut s = Vector::<D>::from_fn(|a, _| combine(lanes.map(|s| s[a])));
+    for &j in chunks.remainder() {
+        if let Some(t) = term(j as usize) {
+            s += t;
+        }
+    }
+    s
+}
+
+/// The radii of [`density_divergence`], m: number density `re` (also the kernel radius of
+/// both sums), divergence `re_div`, and the two counts `re_count`, `re_kept`.
+#[derive(Debug, Clone, Copy)]
+pub struct DensityRadii {
+    pub re: f64,
+    pub re_div: f64,
+    pub re_count: f64,
+    pub re_kept: f64,
+}
+
+/// The number density `Σ W(r_ij)` (within `re`) and the divergence sum
+/// `Σ (u_j − u_i)·(r_j − r_i) / r_ij² W_div(r_ij)` (within `re_div`, its kernel at radius
+/// `re_div`) at particle `i`, and the counts of the neighbours `j` with `counted(j)` within
+/// `re_count`: all, those after `i`, those within `re_kept`.
+pub fn density_divergence<const D: usize>(
+    p: Rows<D>,
+    i: usize,
+    radii: DensityRadii,
+    velocity: &[Vector<D>],
+    counted: impl Fn(usize) -> bool,
+) -> (f64, f64, [u32; 3]) {
+    #[cfg(target_arch = "x86_64")]
+    if crate::cpu::has_avx2() {
+        // SAFETY: the CPU has AVX2 (checked).
+        return unsafe { avx2::density_divergence(p, i, radii, velocity, counted) };
+    }
+    density_divergence_scalar(p, i, radii, velocity, counted)
+}
+
+/// The two terms of [`density_divergence`] of one pair, `+0` outside their radii, and its
+/// squared distance.
+#[inline(always)]
+fn density_terms<const D: usize>(
+    xj: &Vector<D>,
+    xi: &Vector<D>,
+    dv: Vector<D>,
+    k: DensityRadii,
+) -> (f64, f64, f64) {
+    let (d, r2, r) = offset(xj, xi);
+    let w = weight(r, k.re);
+    let wd = if k.re_div == k.re {
+        w
+    } else {
+        weight(r, k.re_div)
+    };
+    let n = if r2 < k.re * k.re { w } else { 0.0 };
+    let div = if r2 < k.re_div * k.re_div {
+        dv.dot(&d) / (r * r) * wd
+    } else {
+        0.0
+    };
+    (n, div, r2)
+}
+
+/// The counts of one pair into `c`.
+#[inline(always)]
+fn count(c: &mut [u32; 3], r2: f64, j: usize, i: usize, k: DensityRadii, counted: bool) {
+    let n = (r2 < k.re_count * k.re_count && counted) as u32;
+    c[0] += n;
+    c[1] += n * (j > i) as u32;
+    c[2] += n * (r2 < k.re_kept * k.re_kept) as u32;
+}
+
+/// [`density_divergence`] in scalar code.
+pub fn density_divergence_scalar<const D: usize>(
+    p: Rows<D>,
+    i: usize,
+    k: DensityRadii,
+    velocity: &[Vector<D>],
+    counted: impl Fn(usize) -> bool,
+) -> (f64, f64, [u32; 3]) {
+    let (row, xi, ui) = (p.neighbors.of(i), p.positions[i], velocity[i]);
+    let mut c = [0u32; 3];
+    let mut term = |j: usize| {
+        let (n, div, r2) = density_terms(&p.positions[j], &xi, velocity[j] - ui, k);
+        count(&mut c, r2, j, i, k, counted(j));
+        (n, div)
+    };
+    let (mut sn, mut sd) = ([0.0; 4], [0.0; 4]);
+    let mut chunks = row.chunks_exact(4);
+    for ch in &mut chunks {
+        for l in 0..4 {
+            let (n, div) = term(ch[l] as usize);
+            sn[l] += n;
+            sd[l] += div;
+        }
+    }
+    let (mut n, mut div) = (combine(sn), combine(sd));
+    for &j in chunks.remainder() {
+        let (tn, td) = term(j as usize);
+        n += tn;
+        div += td;
+    }
+    (n, div, c)
+}
+
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use super::*;
+    use std::arch::x86_64::*;
+
+    /// One chunk of four pairs: the offsets per axis, `r²`, `r`, `W(r)` at radius `re`, and
+    /// the neighbours' indices.
+    struct Chunk {
+        d: [__m256d; 3],
+        r2: __m256d,
+        r: __m256d,
+        j: __m128i,
+    }
+
+    /// The values of the pairs `row[k..k + 4]` of the particle at `xi`.
+    ///
+    /// # Safety
+    /// AVX2; `k + 4 ≤ row.len()`, every `row` entry an index of `positions`, and
+    /// `positions.len() · D` below `i32::MAX`.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn chunk<const D: usize>(
+        positions: &[Vector<D>],
+        xi: &Vector<D>,
+        row: &[u32],
+        k: usize,
+    ) -> Chunk {
+        // SAFETY: the caller's bounds: the load reads row[k..k + 4], the gathers
+        // positions[j][a] for those j.
+        unsafe {
+            let base = positions.as_ptr() as *const f64;
+            let j = _mm_loadu_si128(row.as_ptr().add(k) as *const __m128i);
+            let off = _mm_mullo_epi32(j, _mm_set1_epi32(D as i32));
+            let mut d = [_mm256_setzero_pd(); 3];
+            let mut r2 = _mm256_setzero_pd();
+            for a in 0..D {
+                let x = _mm256_i32gather_pd::<8>(base.add(a), off);
+                d[a] = _mm256_sub_pd(x, _mm256_set1_pd(xi[a]));
+                let sq = _mm256_mul_pd(d[a], d[a]);
+                r2 = if a == 0 { sq } else { _mm256_add_pd(r2, sq) };
+            }
+            let r = _mm256_sqrt_pd(r2);
+            Chunk { d, r2, r, j }
+        }
+    }
+
+    /// `W(r)` at radius `re` in each lane, as [`weight`].
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn weight4(r: __m256d, re: f64) -> __m256d {
+        let rev = _mm256_set1_pd(re);
+        let w = _mm256_sub_pd(
+            _mm256_div_pd(
+                rev,
+                _mm256_add_pd(
+                    _mm256_mul_pd(_mm256_set1_pd(0.85), r),
+                    _mm256_set1_pd(0.15 * re),
+                ),
+            ),
+            _mm256_set1_pd(1.0),
+        );
+        _mm256_and_pd(w, _mm256_cmp_pd::<_CMP_LT_OQ>(r, rev))
+    }
+
+    /// Lanes where `r² < radius²`.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn within(r2: __m256d, radius: f64) -> __m256d {
+        _mm256_cmp_pd::<_CMP_LT_OQ>(r2, _mm256_set1_pd(radius * radius))
+    }
+
+    /// The four lanes as an array.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn lanes(v: __m256d) -> [f64; 4] {
+        let mut t = [0.0; 4];
+        // SAFETY: t holds four f64.
+        unsafe { _mm256_storeu_pd(t.as_mut_ptr(), v) };
+        t
+    }
+
+    /// Gathers `field[j]` for the chunk's four `j`.
+    ///
+    /// # Safety
+    /// AVX2; every `j` of the chunk an index of `field`.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn gather(field: &[f64], j: __m128i) -> __m256d {
+        // SAFETY: the caller's bounds.
+        unsafe { _mm256_i32gather_pd::<8>(field.as_ptr(), j) }
+    }
+
+    /// Gathers component `a` of `field[j]` for the chunk's four `j` (offsets `D·j`).
+    ///
+    /// # Safety
+    /// AVX2; every `j` of the chunk an index of `field`, `field.len() · D` below `i32::MAX`.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    unsafe fn gather_axis<const D: usize>(field: &[Vector<D>], j: __m128i, a: usize) -> __m256d {
+        // SAFETY: the caller's bounds.
+        unsafe {
+            let off = _mm_mullo_epi32(j, _mm_set1_epi32(D as i32));
+            _mm256_i32gather_pd::<8>((field.as_ptr() as *const f64).add(a), off)
+        }
+    }
+
+    /// The bounds every chunk relies on: the row's entries index `positions` (they come from
+    /// the neighbour list built for it) and 32-bit offsets reach every coordinate.
+    fn check<const D: usize>(p: &Rows<D>, fields: usize) {
+        assert!(
+            p.positions.len() * D < i32::MAX as usize && fields >= p.positions.len(),
+            "pair lanes: field lengths"
+        );
+    }
+
+    /// [`super::gradient`].
+    ///
+    /// # Safety
+    /// The CPU must have AVX2.
+    #[target_feature(enable = "avx2")]
+    pub unsafe fn gradient<const D: usize>(
+        p: Rows<D>,
+        i: usize,
+        re: f64,
+        field: &[f64],
+    ) -> (Vector<D>, Vector<D>, f64) {
+        check(&p, field.len());
+        let (row, xi) = (p.neighbors.of(i), p.positions[i]);
+        let whole = row.len() / 4 * 4;
+        let (mut pf, mut f) = ([_mm256_setzero_pd(); 3], [_mm256_setzero_pd(); 3]);
+        let mut m = _mm256_set1_pd(field[i]);
+        let inf = _mm256_set1_pd(f64::INFINITY);
+        let mut k = 0;
+        while k < whole {
+            // SAFETY: k + 4 ≤ whole ≤ row.len(); the row indexes positions and field (check).
+            let (c, fj) = unsafe {
+                let c = chunk(p.positions, &xi, row, k);
+                let fj = gather(field, c.j);
+                (c, fj)
+            };
+            let inside = within(c.r2, re);
+            let q = _mm256_and_pd(
+                _mm256_div_pd(weight4(c.r, re), _mm256_mul_pd(c.r, c.r)),
+                inside,
+            );
+            for a in 0..D {
+                let fij = _mm256_mul_pd(c.d[a], q);
+                pf[a] = _mm256_add_pd(pf[a], _mm256_mul_pd(fij, fj));
+                f[a] = _mm256_add_pd(f[a], fij);
+            }
+            m = _mm256_min_pd(m, _mm256_blendv_pd(inf, fj, inside));
+            k += 4;
+        }
+        let mut pf = Vector::<D>::from_fn(|a, _| combine(lanes(pf[a])));
+        let mut f = Vector::<D>::from_fn(|a, _| combine(lanes(f[a])));
+        let t = lanes(m);
+        let mut m = lane_min(lane_min(t[0], t[1]), lane_min(t[2], t[3]));
+        let re2 = re * re;
+        for &j in &row[whole..] {
+            let j = j as usize;
+            let (d, r2, r) = offset(&p.positions[j], &xi);
+            if r2 < re2 {
+                let fij = d * (weight(r, re) / (r * r));
+                pf += fij * field[j];
+                f += fij;
+                m = lane_min(m, field[j]);
+            }
+        }
+        (pf, f, m)
+    }
+
+    /// [`super::laplacian`].
+    ///
+    /// # Safety
+    /// The CPU must have AVX2.
+    #[target_feature(enable = "avx2")]
+    pub unsafe fn laplacian<const D: usize>(
+        p: Rows<D>,
+        i: usize,
+        re: f64,
+        field: &[Vector<D>],
+    ) -> Vector<D> {
+        check(&p, field.len());
+        let (row, xi, fi) = (p.neighbors.of(i), p.positions[i], field[i]);
+        let whole = row.len() / 4 * 4;
+        let mut s = [_mm256_setzero_pd(); 3];
+        let mut k = 0;
+        while k < whole {
+            // SAFETY: k + 4 ≤ whole ≤ row.len(); the row indexes positions and field (check).
+            let c = unsafe { chunk(p.positions, &xi, row, k) };
+            let w = _mm256_and_pd(weight4(c.r, re), within(c.r2, re));
+            for a in 0..D {
+                // SAFETY: as above.
+                let fj = unsafe { gather_axis(field, c.j, a) };
+                let t = _mm256_mul_pd(_mm256_sub_pd(fj, _mm256_set1_pd(fi[a])), w);
+                s[a] = _mm256_add_pd(s[a], t);
+            }
+            k += 4;
+        }
+        let mut s = Vector::<D>::from_fn(|a, _| combine(lanes(s[a])));
+        let re2 = re * re;
+        for &j in &row[whole..] {
+            let j = j as usize;
+            let (_, r2, r) = offset(&p.positions[j], &xi);
+            if r2 < re2 {
+                s += (field[j] - fi) * weight(r, re);
+            }
+        }
+        s
+    }
+
+    /// [`super::density_divergence`].
+    ///
+    /// # Safety
+    /// The CPU must have AVX2.
+    #[target_feature(enable = "avx2")]
+    pub unsafe fn density_divergence<const D: usize>(
+        p: Rows<D>,
+        i: usize,
+        k: DensityRadii,
+        velocity: &[Vector<D>],
+        counted: impl Fn(usize) -> bool,
+    ) -> (f64, f64, [u32; 3]) {
+        check(&p, velocity.len());
+        let (row, xi, ui) = (p.neighbors.of(i), p.positions[i], velocity[i]);
+        let whole = row.len() / 4 * 4;
+        let (mut sn, mut sd) = (_mm256_setzero_pd(), _mm256_setzero_pd());
+        let mut c = [0u32; 3];
+        let (rc, rk) = (k.re_count * k.re_count, k.re_kept * k.re_kept);
+        let (rc, rk) = (_mm256_set1_pd(rc), _mm256_set1_pd(rk));
+        let iv = _mm_set1_epi32(i as i32);
+        let mut e = 0;
+        while e < whole {
+            // SAFETY: e + 4 ≤ whole ≤ row.len(); the row indexes positions and velocity (check).
+            let ch = unsafe { chunk(p.positions, &xi, row, e) };
+            let w = weight4(ch.r, k.re);
+            let wd = if k.re_div == k.re {
+                w
+            } else {
+                weight4(ch.r, k.re_div)
+            };
+            sn = _mm256_add_pd(sn, _mm256_and_pd(w, within(ch.r2, k.re)));
+            let mut dot = _mm256_setzero_pd();
+            for a in 0..D {
+                // SAFETY: as above.
+                let vj = unsafe { gather_axis(velocity, ch.j, a) };
+                let t = _mm256_mul_pd(_mm256_sub_pd(vj, _mm256_set1_pd(ui[a])), ch.d[a]);
+                dot = if a == 0 { t } else { _mm256_add_pd(dot, t) };
+            }
+            let t = _mm256_mul_pd(_mm256_div_pd(dot, _mm256_mul_pd(ch.r, ch.r)), wd);
+            sd = _mm256_add_pd(sd, _mm256_and_pd(t, within(ch.r2, k.re_div)));
+            // The counts as bit masks of the four lanes.
+            let mut kinds = 0;
+            for l in 0..4 {
+                kinds |= u32::from(counted(row[e + l] as usize)) << l;
+            }
+            let n = kinds & _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(ch.r2, rc)) as u32;
+            let after = _mm_movemask_ps(_mm_castsi128_ps(_mm_cmpgt_epi32(ch.j, iv))) as u32;
+            let kept = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(ch.r2, rk)) as u32;
+            c[0] += n.count_ones();
+            c[1] += (n & after).count_ones();
+            c[2] += (n & kept).count_ones();
+            e += 4;
+        }
+        let (mut n, mut div) = (combine(lanes(sn)), combine(lanes(sd)));
+        for &j in &row[whole..] {
+            let j = j as usize;
+            let (tn, td, r2) = density_terms(&p.positions[j], &xi, velocity[j] - ui, k);
+            n += tn;
+            div += td;
+            count(&mut c, r2, j, i, k, counted(j));
+        }
+        (n, div, c)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::grid::CellGrid;
+    use crate::lattice::for_each_offset;
+
+    /// A block `[-m, m]^D` of the unit lattice, each point moved by up to ±0.35 per axis, its
+    /// neighbour lists at radius 2.3 (rows of 20 to 40 entries, of every length mod 4, with
+    /// pairs beyond the sums' radii), a pressure and a velocity field, and every fifth point
+    /// taken as not carrying a pressure.
+    fn block<const D: usize>(m: i64) -> (Vec<Vector<D>>, NeighborList, Vec<f64>, Vec<Vector<D>>) {
+        let mut rnd = crate::test_rng::uniform(7 + D as u64);
+        let mut pos = Vec::new();
+        for_each_offset::<D>(m, |k| {
+            pos.push(Vector::<D>::from_fn(|a, _| {
+                k[a] as f64 + 0.7 * (rnd() - 0.5)
+            }));
+        });
+        let ext = Vector::<D>::repeat(m as f64 + 1.0);
+        let mut grid = CellGrid::new(-ext, ext, 2.3);
+        grid.build(&pos).unwrap();
+        let mut nl = NeighborList::default();
+        nl.build(&grid, &pos, 2.3, |_| false);
+        let p: Vec<f64> = pos
+            .iter()
+            .map(|x| 1e3 * (x[0] * 0.9).sin() + 50.0)
+            .collect();
+        let u: Vec<Vector<D>> = pos.iter().map(|x| x.map(|c| (1.3 * c).cos())).collect();
+        (pos, nl, p, u)
+    }
+
+    fn same<const D: usize>(a: &Vector<D>, b: &Vector<D>) -> bool {
+        a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
+    }
+
+    /// The four-lane sums against the plain ones in row order, to rounding; the AVX2 lanes
+    /// against the scalar ones, bit for bit; the counts against brute force.
+    fn lanes_match<const D: usize>(m: i64) {
+        let (pos, nl, p, u) = block::<D>(m);
+        let rows = Rows {
+            positions: &pos,
+            neighbors: &nl,
+        };
+        let counted = |j: usize| !j.is_multiple_of(5);
+        let (re, re_div) = (2.1, 1.9);
+        let mut lengths = [0usize; 4];
+        for i in 0..pos.len() {
+            let row = nl.of(i);
+            lengths[row.len() % 4] += 1;
+            // The plain sums.
+            let (mut pf, mut f, mut mn) = (Vector::<D>::zeros(), Vector::<D>::zeros(), p[i]);
+            let (mut lap, mut n, mut div) = (Vector::<D>::zeros(), 0.0, 0.0);
+            let mut c = [0u32; 3];
+            for &j in row {
+                let j = j as usize;
+                let d = pos[j] - pos[i];
+                let r = d.norm();
+                if r < re {
+                    let fij = d * (weight(r, re) / (r * r));
+                    pf += fij * p[j];
+                    f += fij;
+                    mn = mn.min(p[j]);
+                    lap += (u[j] - u[i]) * weight(r, re);
+                    n += weight(r, re);
+                }
+                if r < re_div {
+                    div += (u[j] - u[i]).dot(&d) / (r * r) * weight(r, re_div);
+                }
+                if r < 2.0 && counted(j) {
+                    c[0] += 1;
+                    c[1] += u32::from(j > i);
+                    c[2] += u32::from(r < 1.5);
+                }
+            }
+            let k = DensityRadii {
+                re,
+                re_div,
+                re_count: 2.0,
+                re_kept: 1.5,
+            };
+            let g = gradient_scalar(rows, i, re, &p);
+            let l = laplacian_scalar(rows, i, re, &u);
+            let dd = density_divergence_scalar(rows, i, k, &u, counted);
+            let near = |a: f64, b: f64, scale: f64| (a - b).abs() <= 1e-13 * scale;
+            let scale = pf.norm().max(1e3 * f.norm());
+            assert!((g.0 - pf).norm() <= 1e-13 * scale, "gradient at {i}");
+            assert!(
+                (g.1 - f).norm() <= 1e-13 * f.norm().max(1.0),
+                "gradient at {i}"
+            );
+            assert_eq!(g.2, mn, "least pressure at {i}");
+            assert!(
+                (l - lap).norm() <= 1e-13 * (1.0 + lap.norm()),
+                "Laplacian at {i}"
+            );
+            assert!(
+                near(dd.0, n, n) && near(dd.1, div, 1.0 + div.abs()),
+                "density at {i}"
+            );
+            assert_eq!(dd.2, c, "counts at {i}");
+            #[cfg(target_arch = "x86_64")]
+            if std::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has AVX2 (checked).
+                let (gv, lv, dv) = unsafe {
+                    (
+                        avx2::gradient(rows, i, re, &p),
+                        avx2::laplacian(rows, i, re, &u),
+                        avx2::density_divergence(rows, i, k, &u, counted),
+                    )
+                };
+                assert!(
+                    same(&gv.0, &g.0) && same(&gv.1, &g.1),
+                    "gradient lanes at {i}"
+                );
+                assert_eq!(gv.2.to_bits(), g.2.to_bits(), "least pressure lanes at {i}");
+                assert!(same(&lv, &l), "Laplacian lanes at {i}");
+                assert_eq!(dv.0.to_bits(), dd.0.to_bits(), "density lanes at {i}");
+                assert_eq!(dv.1.to_bits(), dd.1.to_bits(), "divergence lanes at {i}");
+                assert_eq!(dv.2, dd.2, "count lanes at {i}");
+            }
+        }
+        assert!(
+            lengths.iter().all(|&n| n > 10),
+            "row lengths mod 4: {lengths:?}"
+        );
+    }
+
+    #[test]
+    fn lane_sums_are_the_row_sums_2d() {
+        lanes_match::<2>(8);
+    }
+
+    #[test]
+    fn lane_sums_are_the_row_sums_3d() {
+        lanes_match::<3>(4);
+    }
+}
