@@ -71,11 +71,6 @@ pub fn all(_: Kind) -> bool {
     true
 }
 
-/// Fluid and wall neighbours: the unknowns of the pressure equation.
-pub fn with_pressure(k: Kind) -> bool {
-    k.has_pressure()
-}
-
 /// Number density `n_i = Σ_{j≠i} W(r_ij)` over all neighbours, for every non-dummy particle
 /// (dummies get 0). `re` in m.
 pub fn number_density<const D: usize>(p: Particles<D>, re: f64, out: &mut [f64]) {

@@ -10,9 +10,15 @@
 //! remaining entries are added one by one. Every lane repeats the scalar arithmetic of one pair
 //! (no fused multiply-adds), and a term outside its radius adds an exact `+0`, so the scalar
 //! path (CPUs without AVX2, and the reference of the tests) gives bitwise the same sums.
+//!
+//! The pressure matrix's rows ([`pressure_row`]) are assembled the same way: the weights, the
+//! neighbours' row numbers and the tests of four pairs at once, the diagonal in lanes, and each
+//! four's entries packed by a permutation and stored together, in row order.
 
 use crate::kernel::weight;
+use crate::linalg::multigrid::Stored;
 use crate::neighbors::NeighborList;
+use crate::particles::Kind;
 use crate::Vector;
 
 /// The positions and the neighbour rows a pair loop reads.
@@ -237,6 +243,129 @@ pub fn density_divergence_scalar<const D: usize>(
         div += td;
     }
     (n, div, c)
+}
+
+/// The coefficients of one row of the pressure matrix: Laplacian radius `re` and factor `c`
+/// (an entry is `−c W(r_ij)`), and the squared radius of the entries the preconditioner keeps.
+#[derive(Debug, Clone, Copy)]
+pub struct RowCoefficients {
+    pub re: f64,
+    pub c: f64,
+    pub kept2: f64,
+}
+
+/// Where [`pressure_row`] writes: the preconditioner's row after its diagonal (`f32`, the kept
+/// entries) and the upper triangle's row (`f64`), each at least as long as its entries.
+pub struct RowSlots<'a> {
+    pub kept_cols: &'a mut [u32],
+    pub kept_vals: &'a mut [Stored],
+    pub upper_cols: &'a mut [u32],
+    pub upper_vals: &'a mut [f64],
+}
+
+/// What [`pressure_row`] found: the diagonal `Σ c W` over the neighbours that carry a pressure,
+/// the part of it lumped (couplings to unknowns beyond the kept radius), the entries written
+/// into each slot array, the row's off-diagonal entries, and whether a neighbour is on the
+/// free surface.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RowSums {
+    pub diag: f64,
+    pub lumped: f64,
+    pub kept: usize,
+    pub upper: usize,
+    pub entries: usize,
+    pub grounded: bool,
+}
+
+/// Row `r` (particle `i`) of the pressure matrix: for each neighbour `j` closer than `re` that
+/// carries a pressure (`kind`), `w = c W(r_ij)` adds to the diagonal; if `j` is an unknown
+/// (`row_of[j] ≠ u32::MAX`) the entry `(row_of[j], −w)` goes to the preconditioner's row when
+/// `r_ij² < kept2` (else `w` is lumped) and to the upper triangle when `row_of[j] > r`, each in
+/// row order. The diagonal and the lumped part are summed in four lanes.
+pub fn pressure_row<const D: usize>(
+    p: Rows<D>,
+    (i, r): (usize, usize),
+    k: RowCoefficients,
+    (kind, row_of): (&[Kind], &[u32]),
+    out: RowSlots,
+) -> RowSums {
+    #[cfg(target_arch = "x86_64")]
+    if crate::cpu::has_avx2() {
+        // SAFETY: the CPU has AVX2 (checked).
+        return unsafe { avx2::pressure_row(p, (i, r), k, (kind, row_of), out) };
+    }
+    pressure_row_scalar(p, (i, r), k, (kind, row_of), out)
+}
+
+/// One neighbour of [`pressure_row`]: returns `(w, lumped w)`, both 0 where it adds nothing.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn row_entry<const D: usize>(
+    p: &Rows<D>,
+    (i, r, j): (usize, usize, usize),
+    k: RowCoefficients,
+    (kind, row_of): (&[Kind], &[u32]),
+    out: &mut RowSlots,
+    s: &mut RowSums,
+) -> (f64, f64) {
+    let (_, r2, dist) = offset(&p.positions[j], &p.positions[i]);
+    if !(r2 < k.re * k.re && kind[j].has_pressure()) {
+        return (0.0, 0.0);
+    }
+    let w = k.c * weight(dist, k.re);
+    let rj = row_of[j];
+    if rj == u32::MAX {
+        s.grounded = true;
+        return (w, 0.0);
+    }
+    s.entries += 1;
+    let mut lumped = 0.0;
+    if r2 < k.kept2 {
+        (out.kept_cols[s.kept], out.kept_vals[s.kept]) = (rj, -w as Stored);
+        s.kept += 1;
+    } else {
+        lumped = w;
+    }
+    if rj as usize > r {
+        (out.upper_cols[s.upper], out.upper_vals[s.upper]) = (rj, -w);
+        s.upper += 1;
+    }
+    (w, lumped)
+}
+
+/// [`pressure_row`] in scalar code.
+pub fn pressure_row_scalar<const D: usize>(
+    p: Rows<D>,
+    (i, r): (usize, usize),
+    k: RowCoefficients,
+    fields: (&[Kind], &[u32]),
+    mut out: RowSlots,
+) -> RowSums {
+    let row = p.neighbors.of(i);
+    let mut s = RowSums {
+        diag: 0.0,
+        lumped: 0.0,
+        kept: 0,
+        upper: 0,
+        entries: 0,
+        grounded: false,
+    };
+    let (mut sd, mut sl) = ([0.0; 4], [0.0; 4]);
+    let mut chunks = row.chunks_exact(4);
+    for ch in &mut chunks {
+        for l in 0..4 {
+            let (w, lumped) = row_entry(&p, (i, r, ch[l] as usize), k, fields, &mut out, &mut s);
+            sd[l] += w;
+            sl[l] += lumped;
+        }
+    }
+    let (mut diag, mut lumped) = (combine(sd), combine(sl));
+    for &j in chunks.remainder() {
+        let (w, l) = row_entry(&p, (i, r, j as usize), k, fields, &mut out, &mut s);
+        diag += w;
+        lumped += l;
+    }
+    RowSums { diag, lumped, ..s }
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -513,6 +642,163 @@ mod avx2 {
         }
         (n, div, c)
     }
+
+    /// `PACK4[mask]`: the lanes of the set bits of a 4-bit mask, in order (then zeros), as
+    /// `f32` lane indices, and `PACK4_64[mask]` the same as pairs of `f32` lanes for `f64`s.
+    static PACK4: [[u32; 4]; 16] = {
+        let mut t = [[0u32; 4]; 16];
+        let mut mask = 0;
+        while mask < 16 {
+            let (mut n, mut b) = (0, 0);
+            while b < 4 {
+                if (mask >> b) & 1 == 1 {
+                    t[mask][n] = b as u32;
+                    n += 1;
+                }
+                b += 1;
+            }
+            mask += 1;
+        }
+        t
+    };
+    static PACK4_64: [[u32; 8]; 16] = {
+        let mut t = [[0u32; 8]; 16];
+        let mut mask = 0;
+        while mask < 16 {
+            let mut n = 0;
+            while n < 4 {
+                t[mask][2 * n] = 2 * PACK4[mask][n];
+                t[mask][2 * n + 1] = 2 * PACK4[mask][n] + 1;
+                n += 1;
+            }
+            mask += 1;
+        }
+        t
+    };
+
+    /// Lanes of a 4-bit mask as an `f64` lane mask.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn lane_mask(bits: u32) -> __m256d {
+        let bit = _mm256_setr_epi64x(1, 2, 4, 8);
+        let set = _mm256_and_si256(_mm256_set1_epi64x(i64::from(bits)), bit);
+        _mm256_castsi256_pd(_mm256_cmpeq_epi64(set, bit))
+    }
+
+    /// [`super::pressure_row`]: the weights, the row indices and the tests four at a time, the
+    /// entries of each four packed and stored at once (one by one near the end of a row).
+    ///
+    /// # Safety
+    /// The CPU must have AVX2.
+    #[target_feature(enable = "avx2")]
+    pub unsafe fn pressure_row<const D: usize>(
+        p: Rows<D>,
+        (i, r): (usize, usize),
+        k: RowCoefficients,
+        (kind, row_of): (&[Kind], &[u32]),
+        mut out: RowSlots,
+    ) -> RowSums {
+        check(&p, row_of.len().min(kind.len()));
+        let (row, xi) = (p.neighbors.of(i), p.positions[i]);
+        let whole = row.len() / 4 * 4;
+        let mut s = RowSums {
+            diag: 0.0,
+            lumped: 0.0,
+            kept: 0,
+            upper: 0,
+            entries: 0,
+            grounded: false,
+        };
+        let (mut sd, mut sl) = (_mm256_setzero_pd(), _mm256_setzero_pd());
+        let (cv, kept2) = (_mm256_set1_pd(k.c), _mm256_set1_pd(k.kept2));
+        let (rv, none) = (_mm_set1_epi32(r as i32), _mm_set1_epi32(-1));
+        let mut e = 0;
+        while e < whole {
+            // SAFETY: e + 4 ≤ whole ≤ row.len(); the row indexes positions and row_of (check).
+            let (ch, rj) = unsafe {
+                let ch = chunk(p.positions, &xi, row, e);
+                let rj = _mm_i32gather_epi32::<4>(row_of.as_ptr() as *const i32, ch.j);
+                (ch, rj)
+            };
+            let mut kinds = 0;
+            for l in 0..4 {
+                kinds |= u32::from(kind[row[e + l] as usize].has_pressure()) << l;
+            }
+            let inside = _mm256_movemask_pd(within(ch.r2, k.re)) as u32 & kinds;
+            let w = _mm256_and_pd(_mm256_mul_pd(cv, weight4(ch.r, k.re)), lane_mask(inside));
+            sd = _mm256_add_pd(sd, w);
+            let free = _mm_movemask_ps(_mm_castsi128_ps(_mm_cmpeq_epi32(rj, none))) as u32;
+            let unknown = inside & !free;
+            s.grounded |= inside & free != 0;
+            s.entries += unknown.count_ones() as usize;
+            let near = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(ch.r2, kept2)) as u32;
+            sl = _mm256_add_pd(sl, _mm256_and_pd(w, lane_mask(unknown & !near)));
+            let after = _mm_movemask_ps(_mm_castsi128_ps(_mm_cmpgt_epi32(rj, rv))) as u32;
+            let (kept, upper) = (unknown & near, unknown & after);
+            let neg = _mm256_sub_pd(_mm256_setzero_pd(), w);
+            if kept != 0 {
+                if s.kept + 4 <= out.kept_cols.len().min(out.kept_vals.len()) {
+                    // SAFETY: the stores write [s.kept..s.kept + 4] of both arrays (checked).
+                    unsafe {
+                        let at = _mm_loadu_si128(PACK4[kept as usize].as_ptr() as *const __m128i);
+                        let cols = _mm_permutevar_ps(_mm_castsi128_ps(rj), at);
+                        let vals = _mm_permutevar_ps(_mm256_cvtpd_ps(neg), at);
+                        _mm_storeu_ps(out.kept_cols.as_mut_ptr().add(s.kept) as *mut f32, cols);
+                        _mm_storeu_ps(out.kept_vals.as_mut_ptr().add(s.kept), vals);
+                    }
+                    s.kept += kept.count_ones() as usize;
+                } else {
+                    let (c, v) = (lanes_i32(rj), lanes(neg));
+                    for l in (0..4).filter(|l| kept >> l & 1 == 1) {
+                        (out.kept_cols[s.kept], out.kept_vals[s.kept]) = (c[l], v[l] as Stored);
+                        s.kept += 1;
+                    }
+                }
+            }
+            if upper != 0 {
+                if s.upper + 4 <= out.upper_cols.len().min(out.upper_vals.len()) {
+                    // SAFETY: the stores write [s.upper..s.upper + 4] of both arrays (checked).
+                    unsafe {
+                        let at = _mm_loadu_si128(PACK4[upper as usize].as_ptr() as *const __m128i);
+                        let at64 =
+                            _mm256_loadu_si256(PACK4_64[upper as usize].as_ptr() as *const __m256i);
+                        let cols = _mm_permutevar_ps(_mm_castsi128_ps(rj), at);
+                        let vals = _mm256_permutevar8x32_ps(_mm256_castpd_ps(neg), at64);
+                        _mm_storeu_ps(out.upper_cols.as_mut_ptr().add(s.upper) as *mut f32, cols);
+                        _mm256_storeu_ps(
+                            out.upper_vals.as_mut_ptr().add(s.upper) as *mut f32,
+                            vals,
+                        );
+                    }
+                    s.upper += upper.count_ones() as usize;
+                } else {
+                    let (c, v) = (lanes_i32(rj), lanes(neg));
+                    for l in (0..4).filter(|l| upper >> l & 1 == 1) {
+                        (out.upper_cols[s.upper], out.upper_vals[s.upper]) = (c[l], v[l]);
+                        s.upper += 1;
+                    }
+                }
+            }
+            e += 4;
+        }
+        let (mut diag, mut lumped) = (combine(lanes(sd)), combine(lanes(sl)));
+        for &j in &row[whole..] {
+            let (w, l) = row_entry(&p, (i, r, j as usize), k, (kind, row_of), &mut out, &mut s);
+            diag += w;
+            lumped += l;
+        }
+        RowSums { diag, lumped, ..s }
+    }
+
+    /// The four `u32` lanes as an array.
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn lanes_i32(v: __m128i) -> [u32; 4] {
+        let mut t = [0u32; 4];
+        // SAFETY: t holds four u32.
+        unsafe { _mm_storeu_si128(t.as_mut_ptr() as *mut __m128i, v) };
+        t
+    }
 }
 
 #[cfg(test)]
@@ -640,6 +926,129 @@ mod tests {
             lengths.iter().all(|&n| n > 10),
             "row lengths mod 4: {lengths:?}"
         );
+    }
+
+    /// The pressure matrix's rows in lanes against the plain ones (entries exact, in row order;
+    /// the sums to rounding), and the AVX2 lanes against the scalar ones, bit for bit; with
+    /// neighbours that carry no pressure and unknowns on the free surface among them.
+    fn pressure_rows_match<const D: usize>(m: i64) {
+        let (pos, nl, _, _) = block::<D>(m);
+        let rows = Rows {
+            positions: &pos,
+            neighbors: &nl,
+        };
+        let kind: Vec<Kind> = (0..pos.len())
+            .map(|j| if j % 5 == 0 { Kind::Dummy } else { Kind::Fluid })
+            .collect();
+        let mut row_of = vec![u32::MAX; pos.len()];
+        let mut n = 0;
+        for j in 0..pos.len() {
+            if kind[j].has_pressure() && j % 7 != 3 {
+                row_of[j] = n;
+                n += 1;
+            }
+        }
+        let k = RowCoefficients {
+            re: 2.1,
+            c: 0.37,
+            kept2: 1.5 * 1.5,
+        };
+        let run = |i: usize, avx: bool| {
+            let (mut kc, mut kv) = (vec![0u32; 64], vec![0.0 as Stored; 64]);
+            let (mut uc, mut uv) = (vec![0u32; 64], vec![0.0f64; 64]);
+            let slots = RowSlots {
+                kept_cols: &mut kc,
+                kept_vals: &mut kv,
+                upper_cols: &mut uc,
+                upper_vals: &mut uv,
+            };
+            let r = row_of[i] as usize;
+            let s = if avx {
+                #[cfg(target_arch = "x86_64")]
+                // SAFETY: called only where the CPU has AVX2.
+                unsafe {
+                    avx2::pressure_row(rows, (i, r), k, (&kind, &row_of), slots)
+                }
+                #[cfg(not(target_arch = "x86_64"))]
+                unreachable!()
+            } else {
+                pressure_row_scalar(rows, (i, r), k, (&kind, &row_of), slots)
+            };
+            kc.truncate(s.kept);
+            kv.truncate(s.kept);
+            uc.truncate(s.upper);
+            uv.truncate(s.upper);
+            (s, kc, kv, uc, uv)
+        };
+        let avx2 = cfg!(target_arch = "x86_64") && std::is_x86_feature_detected!("avx2");
+        let (mut lumped_rows, mut grounded_rows) = (0, 0);
+        for i in (0..pos.len()).filter(|&i| row_of[i] != u32::MAX) {
+            let r = row_of[i] as usize;
+            let (s, kc, kv, uc, uv) = run(i, false);
+            // The plain row.
+            let (mut diag, mut lumped, mut grounded) = (0.0, 0.0, false);
+            let (mut want_kc, mut want_uc, mut entries) = (Vec::new(), Vec::new(), 0);
+            for &j in nl.of(i) {
+                let j = j as usize;
+                let d = pos[j] - pos[i];
+                if d.norm_squared() < k.re * k.re && kind[j].has_pressure() {
+                    let w = k.c * weight(d.norm(), k.re);
+                    diag += w;
+                    if row_of[j] == u32::MAX {
+                        grounded = true;
+                        continue;
+                    }
+                    entries += 1;
+                    if d.norm_squared() < k.kept2 {
+                        want_kc.push((row_of[j], -w as Stored));
+                    } else {
+                        lumped += w;
+                    }
+                    if row_of[j] as usize > r {
+                        want_uc.push((row_of[j], -w));
+                    }
+                }
+            }
+            assert!((s.diag - diag).abs() <= 1e-14 * diag, "diagonal at {i}");
+            assert!((s.lumped - lumped).abs() <= 1e-14 * diag, "lumped at {i}");
+            assert_eq!((s.entries, s.grounded), (entries, grounded), "row {r}");
+            let got_kc: Vec<_> = kc.iter().copied().zip(kv.iter().copied()).collect();
+            let got_uc: Vec<_> = uc.iter().copied().zip(uv.iter().copied()).collect();
+            assert_eq!(got_kc, want_kc, "kept entries of row {r}");
+            assert_eq!(got_uc, want_uc, "upper entries of row {r}");
+            lumped_rows += usize::from(lumped > 0.0);
+            grounded_rows += usize::from(grounded);
+            if avx2 {
+                let v = run(i, true);
+                assert_eq!(
+                    v.0.diag.to_bits(),
+                    s.diag.to_bits(),
+                    "diagonal lanes, row {r}"
+                );
+                assert_eq!(
+                    v.0.lumped.to_bits(),
+                    s.lumped.to_bits(),
+                    "lumped lanes, row {r}"
+                );
+                assert_eq!(v.0, s, "row {r}");
+                assert_eq!((&v.1, &v.3, &v.4), (&kc, &uc, &uv), "entries of row {r}");
+                assert!(v.2.iter().zip(&kv).all(|(a, b)| a.to_bits() == b.to_bits()));
+            }
+        }
+        assert!(
+            lumped_rows > 10 && grounded_rows > 10,
+            "{lumped_rows} {grounded_rows}"
+        );
+    }
+
+    #[test]
+    fn pressure_rows_in_lanes_2d() {
+        pressure_rows_match::<2>(8);
+    }
+
+    #[test]
+    fn pressure_rows_in_lanes_3d() {
+        pressure_rows_match::<3>(4);
     }
 
     #[test]

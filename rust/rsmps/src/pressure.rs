@@ -12,12 +12,12 @@
 //! and get the compressible term of Ikeda et al. (2001), `−(ρβ/Δt²)(p^{n+1} − p^n)`, with the
 //! compressibility `β` of the parameters. Their number is reported in the step statistics.
 
-use crate::kernel::weight;
 use crate::linalg::csr::{pad_row, size_padded_rows};
 use crate::linalg::multigrid::Stored;
 use crate::linalg::upper::pad_upper_row;
 use crate::linalg::SymmetricMatrix;
-use crate::operators::{with_pressure, Particles};
+use crate::operators::Particles;
+use crate::pair_lanes::{self, RowCoefficients, RowSlots};
 use crate::parallel::DisjointSlice;
 use crate::Vector;
 use rayon::prelude::*;
@@ -161,37 +161,20 @@ impl<const D: usize> PressureSystem<D> {
                     )
                 };
                 oc[0] = r as u32;
-                let (mut diag, mut lumped, mut e, mut eu, mut g) = (0.0, 0.0, 1, 0, false);
-                let mut entries = 1;
-                p.for_each_within(i, k.re, with_pressure, |j, d, dist| {
-                    let w = c * weight(dist, k.re);
-                    diag += w;
-                    let rj = row_of[j];
-                    if rj != u32::MAX {
-                        entries += 1;
-                        // Without a branch on the distance, which a disordered flow makes
-                        // unpredictable: a lumped entry's slot is taken by the next kept one or
-                        // by the padding (and a full row has no slot left for it).
-                        let kept = d.norm_squared() < kept2;
-                        if e < oc.len() {
-                            (oc[e], ov[e]) = (rj, -w as Stored);
-                        }
-                        e += kept as usize;
-                        // (A product, not a select, which is compiled to a branch.)
-                        lumped += w * f64::from(u8::from(!kept));
-                        if rj as usize > r {
-                            (uc[eu], uv[eu]) = (rj, -w);
-                            eu += 1;
-                        }
-                    } else {
-                        g = true;
-                    }
-                });
-                ov[0] = (diag - lumped) as Stored;
-                *ud = diag;
-                pad_row(oc, ov, e);
-                let band = pad_upper_row(r, uc, uv, eu);
-                *grounded = g;
+                let slots = RowSlots {
+                    kept_cols: &mut oc[1..],
+                    kept_vals: &mut ov[1..],
+                    upper_cols: uc,
+                    upper_vals: uv,
+                };
+                let rk = RowCoefficients { re: k.re, c, kept2 };
+                let s = pair_lanes::pressure_row(p.rows(), (i, r), rk, (p.kind, row_of), slots);
+                ov[0] = (s.diag - s.lumped) as Stored;
+                *ud = s.diag;
+                pad_row(oc, ov, 1 + s.kept);
+                let band = pad_upper_row(r, uc, uv, s.upper);
+                let entries = 1 + s.entries;
+                *grounded = s.grounded;
                 let source = src_div * divergence[i] - src_n * (number_density[i] - k.n0) / k.n0;
                 *rhs = -source;
                 *x = previous[i];
