@@ -187,9 +187,10 @@ fn pre_test<const D: usize>(
 }
 
 /// `PACK[mask]`: the positions of the set bits of an 8-bit mask, in order (then zeros), the
-/// permutation that packs an AVX2 pre-test's hits to the left.
+/// permutation that packs an AVX2 pre-test's hits to the left (and, its first four entries,
+/// the four lanes of the pressure rows' entries, [`crate::pair_lanes`]).
 #[cfg(target_arch = "x86_64")]
-static PACK: [[u32; 8]; 256] = {
+pub(crate) static PACK: [[u32; 8]; 256] = {
     let mut t = [[0u32; 8]; 256];
     let mut mask = 0;
     while mask < 256 {

@@ -42,6 +42,42 @@ fn combine(s: [f64; 4]) -> f64 {
     (s[0] + s[1]) + (s[2] + s[3])
 }
 
+/// `step(acc, j)` over the row's entries in the lanes' order, each lane from `init`: lane `k`
+/// takes the entries `k mod 4` of the whole chunks of four, `join` combines the four lanes, the
+/// remaining entries are taken one by one into the result.
+#[inline(always)]
+fn fold_lanes<A: Copy>(
+    row: &[u32],
+    init: A,
+    mut step: impl FnMut(&mut A, usize),
+    join: impl FnOnce([A; 4]) -> A,
+) -> A {
+    let mut lanes = [init; 4];
+    let mut chunks = row.chunks_exact(4);
+    for ch in &mut chunks {
+        for (l, acc) in lanes.iter_mut().enumerate() {
+            step(acc, ch[l] as usize);
+        }
+    }
+    let mut acc = join(lanes);
+    for &j in chunks.remainder() {
+        step(&mut acc, j as usize);
+    }
+    acc
+}
+
+/// Runs `avx2::$f` where the CPU has AVX2, else `$scalar`, with the same arguments.
+macro_rules! dispatch {
+    ($f:ident, $scalar:ident, $($arg:expr),*) => {{
+        #[cfg(target_arch = "x86_64")]
+        if crate::cpu::has_avx2() {
+            // SAFETY: the CPU has AVX2 (checked).
+            return unsafe { avx2::$f($($arg),*) };
+        }
+        $scalar($($arg),*)
+    }};
+}
+
 /// The least of `a` and `b` as the AVX2 `min` takes it: `a` if `a < b`, else `b`.
 #[inline(always)]
 fn lane_min(a: f64, b: f64) -> f64 {
@@ -61,12 +97,7 @@ pub fn gradient<const D: usize>(
     re: f64,
     field: &[f64],
 ) -> (Vector<D>, Vector<D>, f64) {
-    #[cfg(target_arch = "x86_64")]
-    if crate::cpu::has_avx2() {
-        // SAFETY: the CPU has AVX2 (checked).
-        return unsafe { avx2::gradient(p, i, re, field) };
-    }
-    gradient_scalar(p, i, re, field)
+    dispatch!(gradient, gradient_scalar, p, i, re, field)
 }
 
 /// [`gradient`] in scalar code.
@@ -76,47 +107,31 @@ pub fn gradient_scalar<const D: usize>(
     re: f64,
     field: &[f64],
 ) -> (Vector<D>, Vector<D>, f64) {
-    let (row, xi, re2) = (p.neighbors.of(i), p.positions[i], re * re);
-    let mut lanes = [(Vector::<D>::zeros(), Vector::<D>::zeros(), field[i]); 4];
-    let term = |j: usize| {
+    let (xi, re2) = (p.positions[i], re * re);
+    let init = (Vector::<D>::zeros(), Vector::<D>::zeros(), field[i]);
+    let step = |s: &mut (Vector<D>, Vector<D>, f64), j: usize| {
         let (d, r2, r) = offset(&p.positions[j], &xi);
-        (r2 < re2).then(|| (d * (weight(r, re) / (r * r)), field[j]))
+        if r2 < re2 {
+            let fij = d * (weight(r, re) / (r * r));
+            s.0 += fij * field[j];
+            s.1 += fij;
+            s.2 = lane_min(s.2, field[j]);
+        }
     };
-    let mut chunks = row.chunks_exact(4);
-    for c in &mut chunks {
-        for (l, s) in lanes.iter_mut().enumerate() {
-            if let Some((fij, fj)) = term(c[l] as usize) {
-                s.0 += fij * fj;
-                s.1 += fij;
-                s.2 = lane_min(s.2, fj);
-            }
-        }
-    }
-    let mut pf = Vector::<D>::from_fn(|a, _| combine(lanes.map(|s| s.0[a])));
-    let mut f = Vector::<D>::from_fn(|a, _| combine(lanes.map(|s| s.1[a])));
-    let mut m = lane_min(
-        lane_min(lanes[0].2, lanes[1].2),
-        lane_min(lanes[2].2, lanes[3].2),
-    );
-    for &j in chunks.remainder() {
-        if let Some((fij, fj)) = term(j as usize) {
-            pf += fij * fj;
-            f += fij;
-            m = lane_min(m, fj);
-        }
-    }
-    (pf, f, m)
+    let join = |l: [(Vector<D>, Vector<D>, f64); 4]| {
+        (
+            Vector::<D>::from_fn(|a, _| combine(l.map(|s| s.0[a]))),
+            Vector::<D>::from_fn(|a, _| combine(l.map(|s| s.1[a]))),
+            lane_min(lane_min(l[0].2, l[1].2), lane_min(l[2].2, l[3].2)),
+        )
+    };
+    fold_lanes(p.neighbors.of(i), init, step, join)
 }
 
 /// The viscous Laplacian's sum at particle `i`: `Σ (u_j − u_i) W(r_ij)` over the neighbours
 /// closer than `re`.
 pub fn laplacian<const D: usize>(p: Rows<D>, i: usize, re: f64, field: &[Vector<D>]) -> Vector<D> {
-    #[cfg(target_arch = "x86_64")]
-    if crate::cpu::has_avx2() {
-        // SAFETY: the CPU has AVX2 (checked).
-        return unsafe { avx2::laplacian(p, i, re, field) };
-    }
-    laplacian_scalar(p, i, re, field)
+    dispatch!(laplacian, laplacian_scalar, p, i, re, field)
 }
 
 /// [`laplacian`] in scalar code.
@@ -126,27 +141,15 @@ pub fn laplacian_scalar<const D: usize>(
     re: f64,
     field: &[Vector<D>],
 ) -> Vector<D> {
-    let (row, xi, re2, fi) = (p.neighbors.of(i), p.positions[i], re * re, field[i]);
-    let term = |j: usize| {
+    let (xi, re2, fi) = (p.positions[i], re * re, field[i]);
+    let step = |s: &mut Vector<D>, j: usize| {
         let (_, r2, r) = offset(&p.positions[j], &xi);
-        (r2 < re2).then(|| (field[j] - fi) * weight(r, re))
+        if r2 < re2 {
+            *s += (field[j] - fi) * weight(r, re);
+        }
     };
-    let mut lanes = [Vector::<D>::zeros(); 4];
-    let mut chunks = row.chunks_exact(4);
-    for c in &mut chunks {
-        for (l, s) in lanes.iter_mut().enumerate() {
-            if let Some(t) = term(c[l] as usize) {
-                *s += t;
-            }
-        }
-    }
-    let mut s = Vector::<D>::from_fn(|a, _| combine(lanes.map(|s| s[a])));
-    for &j in chunks.remainder() {
-        if let Some(t) = term(j as usize) {
-            s += t;
-        }
-    }
-    s
+    let join = |l: [Vector<D>; 4]| Vector::<D>::from_fn(|a, _| combine(l.map(|s| s[a])));
+    fold_lanes(p.neighbors.of(i), Vector::<D>::zeros(), step, join)
 }
 
 /// The radii of [`density_divergence`], m: number density `re` (also the kernel radius of
@@ -170,12 +173,15 @@ pub fn density_divergence<const D: usize>(
     velocity: &[Vector<D>],
     counted: impl Fn(usize) -> bool,
 ) -> (f64, f64, [u32; 3]) {
-    #[cfg(target_arch = "x86_64")]
-    if crate::cpu::has_avx2() {
-        // SAFETY: the CPU has AVX2 (checked).
-        return unsafe { avx2::density_divergence(p, i, radii, velocity, counted) };
-    }
-    density_divergence_scalar(p, i, radii, velocity, counted)
+    dispatch!(
+        density_divergence,
+        density_divergence_scalar,
+        p,
+        i,
+        radii,
+        velocity,
+        counted
+    )
 }
 
 /// The two terms of [`density_divergence`] of one pair, `+0` outside their radii, and its
@@ -220,28 +226,16 @@ pub fn density_divergence_scalar<const D: usize>(
     velocity: &[Vector<D>],
     counted: impl Fn(usize) -> bool,
 ) -> (f64, f64, [u32; 3]) {
-    let (row, xi, ui) = (p.neighbors.of(i), p.positions[i], velocity[i]);
+    let (xi, ui) = (p.positions[i], velocity[i]);
     let mut c = [0u32; 3];
-    let mut term = |j: usize| {
+    let step = |s: &mut (f64, f64), j: usize| {
         let (n, div, r2) = density_terms(&p.positions[j], &xi, velocity[j] - ui, k);
         count(&mut c, r2, j, i, k, counted(j));
-        (n, div)
+        s.0 += n;
+        s.1 += div;
     };
-    let (mut sn, mut sd) = ([0.0; 4], [0.0; 4]);
-    let mut chunks = row.chunks_exact(4);
-    for ch in &mut chunks {
-        for l in 0..4 {
-            let (n, div) = term(ch[l] as usize);
-            sn[l] += n;
-            sd[l] += div;
-        }
-    }
-    let (mut n, mut div) = (combine(sn), combine(sd));
-    for &j in chunks.remainder() {
-        let (tn, td) = term(j as usize);
-        n += tn;
-        div += td;
-    }
+    let join = |l: [(f64, f64); 4]| (combine(l.map(|s| s.0)), combine(l.map(|s| s.1)));
+    let (n, div) = fold_lanes(p.neighbors.of(i), (0.0, 0.0), step, join);
     (n, div, c)
 }
 
@@ -289,12 +283,15 @@ pub fn pressure_row<const D: usize>(
     (kind, row_of): (&[Kind], &[u32]),
     out: RowSlots,
 ) -> RowSums {
-    #[cfg(target_arch = "x86_64")]
-    if crate::cpu::has_avx2() {
-        // SAFETY: the CPU has AVX2 (checked).
-        return unsafe { avx2::pressure_row(p, (i, r), k, (kind, row_of), out) };
-    }
-    pressure_row_scalar(p, (i, r), k, (kind, row_of), out)
+    dispatch!(
+        pressure_row,
+        pressure_row_scalar,
+        p,
+        (i, r),
+        k,
+        (kind, row_of),
+        out
+    )
 }
 
 /// One neighbour of [`pressure_row`]: returns `(w, lumped w)`, both 0 where it adds nothing.
@@ -341,7 +338,6 @@ pub fn pressure_row_scalar<const D: usize>(
     fields: (&[Kind], &[u32]),
     mut out: RowSlots,
 ) -> RowSums {
-    let row = p.neighbors.of(i);
     let mut s = RowSums {
         diag: 0.0,
         lumped: 0.0,
@@ -350,27 +346,20 @@ pub fn pressure_row_scalar<const D: usize>(
         entries: 0,
         grounded: false,
     };
-    let (mut sd, mut sl) = ([0.0; 4], [0.0; 4]);
-    let mut chunks = row.chunks_exact(4);
-    for ch in &mut chunks {
-        for l in 0..4 {
-            let (w, lumped) = row_entry(&p, (i, r, ch[l] as usize), k, fields, &mut out, &mut s);
-            sd[l] += w;
-            sl[l] += lumped;
-        }
-    }
-    let (mut diag, mut lumped) = (combine(sd), combine(sl));
-    for &j in chunks.remainder() {
-        let (w, l) = row_entry(&p, (i, r, j as usize), k, fields, &mut out, &mut s);
-        diag += w;
-        lumped += l;
-    }
+    let step = |acc: &mut (f64, f64), j: usize| {
+        let (w, lumped) = row_entry(&p, (i, r, j), k, fields, &mut out, &mut s);
+        acc.0 += w;
+        acc.1 += lumped;
+    };
+    let join = |l: [(f64, f64); 4]| (combine(l.map(|a| a.0)), combine(l.map(|a| a.1)));
+    let (diag, lumped) = fold_lanes(p.neighbors.of(i), (0.0, 0.0), step, join);
     RowSums { diag, lumped, ..s }
 }
 
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     use super::*;
+    use crate::neighbors::PACK;
     use std::arch::x86_64::*;
 
     /// One chunk of four pairs: the offsets per axis, `r²`, `r`, `W(r)` at radius `re`, and
@@ -643,32 +632,16 @@ mod avx2 {
         (n, div, c)
     }
 
-    /// `PACK4[mask]`: the lanes of the set bits of a 4-bit mask, in order (then zeros), as
-    /// `f32` lane indices, and `PACK4_64[mask]` the same as pairs of `f32` lanes for `f64`s.
-    static PACK4: [[u32; 4]; 16] = {
-        let mut t = [[0u32; 4]; 16];
-        let mut mask = 0;
-        while mask < 16 {
-            let (mut n, mut b) = (0, 0);
-            while b < 4 {
-                if (mask >> b) & 1 == 1 {
-                    t[mask][n] = b as u32;
-                    n += 1;
-                }
-                b += 1;
-            }
-            mask += 1;
-        }
-        t
-    };
+    /// `PACK4_64[mask]`: the `f32` lanes that pack the `f64` lanes of the set bits of a 4-bit mask
+    /// to the left, in order ([`PACK`]'s permutation, each lane as its two halves).
     static PACK4_64: [[u32; 8]; 16] = {
         let mut t = [[0u32; 8]; 16];
         let mut mask = 0;
         while mask < 16 {
             let mut n = 0;
             while n < 4 {
-                t[mask][2 * n] = 2 * PACK4[mask][n];
-                t[mask][2 * n + 1] = 2 * PACK4[mask][n] + 1;
+                t[mask][2 * n] = 2 * PACK[mask][n];
+                t[mask][2 * n + 1] = 2 * PACK[mask][n] + 1;
                 n += 1;
             }
             mask += 1;
@@ -740,7 +713,7 @@ mod avx2 {
                 if s.kept + 4 <= out.kept_cols.len().min(out.kept_vals.len()) {
                     // SAFETY: the stores write [s.kept..s.kept + 4] of both arrays (checked).
                     unsafe {
-                        let at = _mm_loadu_si128(PACK4[kept as usize].as_ptr() as *const __m128i);
+                        let at = _mm_loadu_si128(PACK[kept as usize].as_ptr() as *const __m128i);
                         let cols = _mm_permutevar_ps(_mm_castsi128_ps(rj), at);
                         let vals = _mm_permutevar_ps(_mm256_cvtpd_ps(neg), at);
                         _mm_storeu_ps(out.kept_cols.as_mut_ptr().add(s.kept) as *mut f32, cols);
@@ -759,7 +732,7 @@ mod avx2 {
                 if s.upper + 4 <= out.upper_cols.len().min(out.upper_vals.len()) {
                     // SAFETY: the stores write [s.upper..s.upper + 4] of both arrays (checked).
                     unsafe {
-                        let at = _mm_loadu_si128(PACK4[upper as usize].as_ptr() as *const __m128i);
+                        let at = _mm_loadu_si128(PACK[upper as usize].as_ptr() as *const __m128i);
                         let at64 =
                             _mm256_loadu_si256(PACK4_64[upper as usize].as_ptr() as *const __m256i);
                         let cols = _mm_permutevar_ps(_mm_castsi128_ps(rj), at);
