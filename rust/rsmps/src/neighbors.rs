@@ -47,6 +47,8 @@ pub struct NeighborList {
     blocks: Vec<Block>,
     total: usize,
     radius: f64,
+    /// The number of particles of the last build (every index in the rows is below it).
+    particles: usize,
 }
 
 impl NeighborList {
@@ -64,6 +66,11 @@ impl NeighborList {
 
     pub fn total(&self) -> usize {
         self.total
+    }
+
+    /// The number of particles the lists were built for; every neighbour index is below it.
+    pub fn particles(&self) -> usize {
+        self.particles
     }
 
     /// Rebuilds the lists for `positions` with pairs `r < radius`; `grid` must be built for the
@@ -98,6 +105,7 @@ impl NeighborList {
         let r2max = radius * radius;
         let pre = (r2max * (1.0 + F32_MARGIN)) as f32;
         self.radius = radius;
+        self.particles = n;
         let nb = n.div_ceil(BLOCK);
         if self.blocks.len() != nb {
             self.blocks.resize_with(nb, Block::default);

@@ -84,14 +84,14 @@ pub fn number_density<const D: usize>(p: Particles<D>, re: f64, out: &mut [f64])
 }
 
 /// Number density (as [`number_density`], radius `radii.re`) and the velocity divergence (as
-/// [`divergence`], radius `radii.re_div` with its `n0_div`) at every non-dummy particle, in one pass
-/// over the neighbours: the step needs both at the same positions `r*`. Summed in four lanes
-/// ([`pair_lanes`]), so equal to the two separate operators up to rounding. The same pass counts into `with_pressure[i]` the neighbours within
-/// `radii.re_count` that carry a pressure (fluid and wall; 0 at dummies), of them those after `i` in
-/// particle order, and those within `radii.re_kept ≤ re_count`: the pressure equation's rows,
-/// assembled at the same positions, have at most that many off-diagonal entries, that many
-/// right of the diagonal, and that many in the preconditioner's rows.
-#[allow(clippy::too_many_arguments)]
+/// [`divergence`], radius `radii.re_div` with its `n0_div`) at every non-dummy particle, in one
+/// pass over the neighbours: the step needs both at the same positions `r*`. Summed in four
+/// lanes ([`pair_lanes`]), so equal to the two separate operators up to rounding. The same pass
+/// counts into `with_pressure[i]` the neighbours within `radii.re_count` that carry a pressure
+/// (fluid and wall; 0 at dummies), of them those after `i` in particle order, and those within
+/// `radii.re_kept ≤ re_count`: the pressure equation's rows, assembled at the same positions,
+/// have at most that many off-diagonal entries, that many right of the diagonal, and that many
+/// in the preconditioner's rows.
 pub fn number_density_and_divergence<const D: usize>(
     p: Particles<D>,
     radii: DensityRadii,
@@ -110,8 +110,8 @@ pub fn number_density_and_divergence<const D: usize>(
         .enumerate()
         .for_each(|(i, ((n, dv), np))| {
             let (sn, sd, counts) = if p.kind[i].has_pressure() {
-                let unknown = |j: usize| p.kind[j].has_pressure();
-                pair_lanes::density_divergence(rows, i, radii, velocity, unknown)
+                let carries = |j: usize| p.kind[j].has_pressure();
+                pair_lanes::density_divergence(rows, i, radii, velocity, carries)
             } else {
                 (0.0, 0.0, [0; 3])
             };

@@ -296,7 +296,6 @@ pub fn pressure_row<const D: usize>(
 
 /// One neighbour of [`pressure_row`]: returns `(w, lumped w)`, both 0 where it adds nothing.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 fn row_entry<const D: usize>(
     p: &Rows<D>,
     (i, r, j): (usize, usize, usize),
@@ -362,8 +361,7 @@ mod avx2 {
     use crate::neighbors::PACK;
     use std::arch::x86_64::*;
 
-    /// One chunk of four pairs: the offsets per axis, `r²`, `r`, `W(r)` at radius `re`, and
-    /// the neighbours' indices.
+    /// One chunk of four pairs: the offsets per axis, `r²`, `r`, and the neighbours' indices.
     struct Chunk {
         d: [__m256d; 3],
         r2: __m256d,
@@ -467,8 +465,10 @@ mod avx2 {
     /// the neighbour list built for it) and 32-bit offsets reach every coordinate.
     fn check<const D: usize>(p: &Rows<D>, fields: usize) {
         assert!(
-            p.positions.len() * D < i32::MAX as usize && fields >= p.positions.len(),
-            "pair lanes: field lengths"
+            p.neighbors.particles() == p.positions.len()
+                && p.positions.len() * D < i32::MAX as usize
+                && fields >= p.positions.len(),
+            "pair lanes: neighbour lists or fields not of these particles"
         );
     }
 
