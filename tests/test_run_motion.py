@@ -82,3 +82,33 @@ def test_motion_state_follows_the_harmonic(write_case):
     assert state["acceleration"][0] == pytest.approx(
         -0.01 * omega**2 * np.sin(omega * 0.1 + np.pi / 2), rel=1e-6
     )
+
+
+def test_each_simulation_runs_on_its_own_threads(write_case):
+    """Two simulations of one process on one and two threads (a process-wide pool would give
+    both the first one's count), and a third switched between the two every step: bitwise the
+    same states."""
+    write_case("t,x\n0.0,0.0\n1.0,0.0\n", name="zero.csv")
+    case = rsmps.load_case(write_case(motion_case(0.0)))
+    from rsmps.geometry import build_tank
+    from rsmps.run import create_simulation
+
+    particles = build_tank(case)
+    one = create_simulation(case, particles, threads=1)
+    two = create_simulation(case, particles, threads=2)
+    switched = create_simulation(case, particles, threads=1)
+    assert (one.threads, two.threads, switched.threads) == (1, 2, 1)
+    assert two.stats()["threads"] == 2
+    for k in range(20):
+        one.step()
+        two.step()
+        switched.set_threads(1 + k % 2)
+        switched.step()
+    assert switched.threads == 2
+    for other in (two, switched):
+        assert np.array_equal(one.positions, other.positions)
+        assert np.array_equal(one.pressures, other.pressures)
+    with pytest.raises(ValueError, match="threads = 0"):
+        switched.set_threads(0)
+    with pytest.raises(rsmps.CaseError, match="threads = 0"):
+        create_simulation(case, particles, threads=0)

@@ -323,12 +323,6 @@ class ResultsWriter:
             _append(chunks[name], np.array([value], dtype=dtype))
         self._chunk_rows += 1
 
-    def set_threads(self, threads: int) -> None:
-        """Record the number of solver threads."""
-        self.threads = threads
-        if self._h5 is not None:
-            self._h5["run"].attrs["threads"] = threads
-
     def set_progress(self, steps: int, wall_time_s: float, spilled: int = 0) -> None:
         """Record the steps done, the wall time so far (s) and the fluid particles spilled over
         an open tank's walls."""

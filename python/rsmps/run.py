@@ -1,22 +1,18 @@
 """The run loop: build the tank, drive the core in chunks, stream probes and statistics to disk.
 
-Threads: the core parallelises with rayon, whose global pool reads the environment variable
-`RAYON_NUM_THREADS` once, when the first parallel work starts. `run(..., threads=N)` therefore
-sets that variable before the first `Simulation` of the process is created; a different `threads`
-in a later call of the same process has no effect (a warning says so). Results do not depend on
-the thread count (the core is deterministic).
+Threads: every `Simulation` runs on its own pool of `threads` threads (default: the
+environment variable `RAYON_NUM_THREADS`, else every CPU), so runs of one process may use
+different counts. Results do not depend on the thread count (the core is deterministic).
 """
 
 from __future__ import annotations
 
 import contextlib
 import math
-import os
 import signal
 import sys
 import threading
 import time as _time
-import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -45,9 +41,6 @@ if TYPE_CHECKING:
 
 CHUNK_TIME = 0.01
 """s of simulated time between two drains of the probe buffer (and progress updates)."""
-
-_threads_fixed: str | None = None
-"""RAYON_NUM_THREADS when the first Simulation of this process was created."""
 
 
 def _extension() -> Any:
@@ -80,35 +73,6 @@ def spill_params(case: Case, particles: Particles) -> dict[str, object]:
     if case.tank.closed:
         return {}
     return {"spill_height": float(particles.lattice.inner_max[-1])}
-
-
-def effective_threads(threads: int | None = None) -> int:
-    """The number of threads the core will use: `threads`, else RAYON_NUM_THREADS, else CPUs."""
-    if threads is not None:
-        return threads
-    env = os.environ.get("RAYON_NUM_THREADS", "")
-    if env.isdigit() and int(env) > 0:
-        return int(env)
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
-
-
-def _set_threads(threads: int | None) -> None:
-    global _threads_fixed
-    if threads is not None:
-        if threads < 1:
-            raise CaseError(f"threads = {threads}: must be >= 1")
-        if _threads_fixed is not None and _threads_fixed != str(threads):
-            warnings.warn(
-                f"threads = {threads} ignored: the thread pool of this process was already started "
-                f"with RAYON_NUM_THREADS = {_threads_fixed or 'unset'}",
-                stacklevel=3,
-            )
-        os.environ["RAYON_NUM_THREADS"] = str(threads)
-    if _threads_fixed is None:
-        _threads_fixed = os.environ.get("RAYON_NUM_THREADS", "")
 
 
 @contextlib.contextmanager
@@ -144,7 +108,8 @@ def create_simulation(
     """A core `Simulation` at t = 0 with the particles at rest, the case's probes added and its
     motion set."""
     ext = _extension()
-    _set_threads(threads)
+    if threads is not None and threads < 1:
+        raise CaseError(f"threads = {threads}: must be >= 1")
     with _solver_errors():
         try:
             sim: Simulation = ext.Simulation(
@@ -154,6 +119,7 @@ def create_simulation(
                 simulation_params(case) | spill_params(case, particles),
                 particles.domain_min.tolist(),
                 particles.domain_max.tolist(),
+                threads=threads,
             )
         except ValueError as e:
             raise CaseError(f"{case.path}: rejected by the solver core: {e}") from e
@@ -237,7 +203,7 @@ def run(
     sim = create_simulation(case, build_tank(case), threads=threads)
     if ckpt is not None:
         restore(sim, case, ckpt)
-    return _Loop(case, out_dir, sim, ckpt, progress, verbose, snapshot_after, threads).run()
+    return _Loop(case, out_dir, sim, ckpt, progress, verbose, snapshot_after).run()
 
 
 class _Loop:
@@ -253,7 +219,6 @@ class _Loop:
         progress: bool,
         verbose: bool,
         snapshot_after: float,
-        threads: int | None,
     ) -> None:
         self.case, self.out_dir, self.sim, self.ckpt = case, out_dir, sim, ckpt
         self.end = case.time.end
@@ -264,7 +229,7 @@ class _Loop:
         self.writer = ResultsWriter(
             out_dir,
             case,
-            threads=effective_threads(threads),
+            threads=int(sim.threads),
             resume=ckpt.results if ckpt is not None else None,
         )
         self.snapshots = SnapshotWriter(out_dir, case, after=snapshot_after)
@@ -343,9 +308,6 @@ class _Loop:
             else:
                 snapshots.open()
             stack.callback(snapshots.close)
-            threads = sim.stats().get("threads")
-            if threads is not None:  # the pool the core really uses
-                writer.set_threads(int(threads))
             if self.ckpt is None:
                 with _sigint_deferred():
                     snapshots.maybe_write(sim)

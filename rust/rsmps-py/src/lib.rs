@@ -229,6 +229,7 @@ fn motion_from(
 }
 
 fn build<const D: usize>(
+    pool: &rayon::ThreadPool,
     positions: &PyReadonlyArray2<'_, f64>,
     velocities: &PyReadonlyArray2<'_, f64>,
     kind: &PyReadonlyArray1<'_, u8>,
@@ -262,15 +263,34 @@ fn build<const D: usize>(
             })
         })
         .collect::<PyResult<Vec<_>>>()?;
-    rsmps::Simulation::new(
-        params::<D>(params_dict)?,
-        pos,
-        vel,
-        kinds,
+    let params = params::<D>(params_dict)?;
+    let (lo, hi) = (
         vector::<D>("domain_min", domain_min)?,
         vector::<D>("domain_max", domain_max)?,
-    )
+    );
+    let py = params_dict.py();
+    on(py, pool, || {
+        rsmps::Simulation::new(params, pos, vel, kinds, lo, hi)
+    })
     .map_err(to_py)
+}
+
+/// A pool of `threads` threads (`None`: rayon's default, `RAYON_NUM_THREADS` or every CPU).
+fn thread_pool(threads: Option<usize>) -> PyResult<rayon::ThreadPool> {
+    if threads == Some(0) {
+        return Err(PyValueError::new_err("threads = 0: must be >= 1"));
+    }
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads.unwrap_or(0))
+        .build()
+        .map_err(|e| PyRuntimeError::new_err(format!("cannot start the solver threads: {e}")))
+}
+
+/// Runs `f` on `pool`'s threads with the GIL released: the step's parallel loops then start
+/// from a worker of the pool (the caller's thread only waits), not from a thread outside it
+/// that would hand every loop over to the pool and wait for its end.
+fn on<R: Send>(py: Python<'_>, pool: &rayon::ThreadPool, f: impl FnOnce() -> R + Send) -> R {
+    py.detach(|| pool.install(f))
 }
 
 fn array2<'py, const D: usize>(py: Python<'py>, v: &[Vector<D>]) -> Bound<'py, PyArray2<f64>> {
@@ -496,11 +516,14 @@ fn state_from_dict<const D: usize>(d: &Bound<'_, PyDict>) -> PyResult<State<D>> 
 #[pyclass(module = "rsmps._rsmps")]
 struct Simulation {
     inner: Inner,
+    /// The threads of every parallel loop of this simulation (see `set_threads`).
+    pool: rayon::ThreadPool,
 }
 
 #[pymethods]
 impl Simulation {
     #[new]
+    #[pyo3(signature = (positions, velocities, kind, params, domain_min, domain_max, threads = None))]
     fn new(
         positions: PyReadonlyArray2<'_, f64>,
         velocities: PyReadonlyArray2<'_, f64>,
@@ -508,10 +531,13 @@ impl Simulation {
         params: &Bound<'_, PyDict>,
         domain_min: Vec<f64>,
         domain_max: Vec<f64>,
+        threads: Option<usize>,
     ) -> PyResult<Self> {
+        let pool = thread_pool(threads)?;
         let d = positions.as_array().ncols();
         let inner = match d {
             2 => Inner::D2(build::<2>(
+                &pool,
                 &positions,
                 &velocities,
                 &kind,
@@ -520,6 +546,7 @@ impl Simulation {
                 &domain_max,
             )?),
             3 => Inner::D3(build::<3>(
+                &pool,
                 &positions,
                 &velocities,
                 &kind,
@@ -533,7 +560,21 @@ impl Simulation {
                 )))
             }
         };
-        Ok(Simulation { inner })
+        Ok(Simulation { inner, pool })
+    }
+
+    /// Threads of this simulation's parallel loops.
+    #[getter]
+    fn threads(&self) -> usize {
+        self.pool.current_num_threads()
+    }
+
+    /// Runs the following steps on `threads` threads (results do not depend on the count).
+    fn set_threads(&mut self, threads: usize) -> PyResult<()> {
+        if threads != self.pool.current_num_threads() {
+            self.pool = thread_pool(Some(threads))?;
+        }
+        Ok(())
     }
 
     #[getter]
@@ -642,7 +683,7 @@ impl Simulation {
                     true
                 } else {
                     let start = Instant::now();
-                    py.detach(|| {
+                    on(py, &self.pool, || {
                         s.advance_to(t, || start.elapsed() > Duration::from_millis(200))
                     })
                     .map_err(to_py)?;
@@ -658,7 +699,7 @@ impl Simulation {
 
     /// One time step.
     fn step(&mut self, py: Python<'_>) -> PyResult<()> {
-        with_sim!(&mut self.inner, s, _D => py.detach(|| s.step().map(|_| ())).map_err(to_py))
+        with_sim!(&mut self.inner, s, _D => on(py, &self.pool, || s.step().map(|_| ())).map_err(to_py))
     }
 
     /// `(time (K,), value (K, M) in Pa, validity (K, M))`; empties the buffer.
@@ -709,10 +750,10 @@ impl Simulation {
 
     /// Replaces the evolving state by a `checkpoint()` dict; continuing gives bitwise the run
     /// the checkpoint was taken from. ValueError when the state does not fit this simulation.
-    fn restore(&mut self, state: &Bound<'_, PyDict>) -> PyResult<()> {
+    fn restore(&mut self, py: Python<'_>, state: &Bound<'_, PyDict>) -> PyResult<()> {
         with_sim!(&mut self.inner, s, D => {
             let st = state_from_dict::<D>(state)?;
-            s.restore(st).map_err(to_py)
+            on(py, &self.pool, || s.restore(st)).map_err(to_py)
         })
     }
 
@@ -780,7 +821,7 @@ impl Simulation {
     #[pyo3(signature = (repeats = 20))]
     fn matvec_rate(&self, py: Python<'_>, repeats: usize) -> (f64, f64) {
         with_sim!(&self.inner, s, _D => {
-            let r = py.detach(|| s.matvec_rate(repeats));
+            let r = on(py, &self.pool, || s.matvec_rate(repeats));
             (r.bytes, r.seconds)
         })
     }
@@ -797,7 +838,7 @@ impl Simulation {
                 sec.set_item(k, v)?;
             }
             d.set_item("seconds", sec)?;
-            d.set_item("threads", rayon::current_num_threads())?;
+            d.set_item("threads", self.pool.current_num_threads())?;
             Ok(d)
         })
     }
