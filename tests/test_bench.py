@@ -41,7 +41,7 @@ def test_bench_b1_tiny(tmp_path: Path) -> None:
     out = tmp_path / "bench.json"
     proc = subprocess.run(
         [sys.executable, "-m", "rsmps.bench", "B1", "--steps", "3", "--warmup", "1"]
-        + ["--json", str(out)],
+        + ["--scaling", "2", "--json", str(out)],
         capture_output=True,
         text=True,
         timeout=300,
@@ -90,6 +90,17 @@ def test_bench_b1_tiny(tmp_path: Path) -> None:
     total = sum(ph["seconds"] for ph in r["phases"].values())
     assert total == pytest.approx(r["wall_seconds"], rel=0.05)
 
+    sc = r["scaling"]
+    if r["threads"] == 1:
+        assert sc is None
+    else:  # two steps on each of one thread and all, the phases timed on both
+        assert sc["threads"] == r["threads"] and sc["steps_each"] == 2
+        assert set(sc["seconds_per_step"]) == {"1", str(r["threads"])}
+        one, many = sc["seconds_per_step"].values()
+        assert _positive(one) and _positive(many)
+        assert sc["speedup"] == pytest.approx(one / many)
+        assert _positive(sc["phase_speedup"]["solve"])
+        assert "1 -> " in proc.stdout
     mem = r["memory"]
     assert _positive(mem["peak_rss_bytes"])
     assert mem["peak_rss_bytes_per_particle"] == pytest.approx(

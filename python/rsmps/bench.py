@@ -11,7 +11,9 @@ warm-up steps are run and not counted, then the measured steps are run with one 
 Reported per benchmark: machine (and its vector loops), threads, case, particles by kind, steps,
 wall seconds, seconds per step, particle-steps per second, mean PCG iterations per step, time by
 phase (from the core's cumulative `stats()["seconds"]`; "other" is wall time outside the core's
-timed phases: the end-of-step checks and the bindings), peak memory and set-up time.
+timed phases: the end-of-step checks and the bindings), peak memory and set-up time. B2 also
+measures the speed-up from one thread to all (`--scaling N`): N steps on each after the measured
+ones, alternately, so that both counts see the same minutes of the machine.
 
 Peak memory is the process's peak resident set (`getrusage` `ru_maxrss`), so every benchmark
 runs in a fresh subprocess (`python -m rsmps.bench --one B2 ...`); the top-level command only
@@ -66,6 +68,9 @@ class Benchmark:
     description: str
     overrides: dict[str, Any] = field(default_factory=dict)
     """Short-name overrides passed to `load_case`."""
+    scaling_steps: int = 0
+    """Steps on each of one thread and the benchmark's threads, alternately (see
+    `measure_scaling`); 0: not measured."""
 
 
 BENCHMARKS: dict[str, Benchmark] = {
@@ -83,6 +88,7 @@ BENCHMARKS: dict[str, Benchmark] = {
             200,
             "seed tank 800 x 350 x 500 mm, 50 % fill, closed, l0 = 10 mm",
             {"spacing": 0.01},
+            scaling_steps=20,
         ),
         Benchmark(
             "B3",
@@ -225,6 +231,42 @@ def measure_bandwidth(sim: Any, threads: int | None) -> dict[str, Any]:
     }
 
 
+def measure_scaling(sim: Any, steps: int) -> dict[str, Any] | None:
+    """Speed-up from one thread to the simulation's threads: `steps` steps on each, alternately
+    one on one thread and one on all (`Simulation.set_threads`), each timed by itself. Two runs
+    one after the other would compare different minutes of a machine whose speed drifts (by
+    10-40 % from hour to hour on a shared host); alternating steps sees the same minutes.
+    None when the simulation runs on one thread."""
+    threads = int(sim.threads)
+    if threads < 2 or steps < 1:
+        return None
+    wall = {1: 0.0, threads: 0.0}
+    phase: dict[int, dict[str, float]] = {1: {}, threads: {}}
+    try:
+        for k in range(2 * steps):
+            t = 1 if k % 2 == 0 else threads
+            sim.set_threads(t)
+            before = sim.stats()["seconds"]
+            w0 = time.perf_counter()
+            sim.step()
+            wall[t] += time.perf_counter() - w0
+            for name, sec in sim.stats()["seconds"].items():
+                phase[t][name] = phase[t].get(name, 0.0) + sec - before.get(name, 0.0)
+    finally:
+        sim.set_threads(threads)
+    return {
+        "threads": threads,
+        "steps_each": steps,
+        "seconds_per_step": {"1": wall[1] / steps, str(threads): wall[threads] / steps},
+        "speedup": wall[1] / wall[threads],
+        "phase_speedup": {
+            name: sec / phase[threads][name]
+            for name, sec in phase[1].items()
+            if phase[threads].get(name, 0.0) > 0.0 and sec > 0.0
+        },
+    }
+
+
 def measure(
     bench: Benchmark,
     *,
@@ -233,12 +275,15 @@ def measure(
     threads: int | None = None,
     cases_dir: Path | None = None,
     start: Path | None = None,
+    scaling_steps: int | None = None,
 ) -> dict[str, Any]:
     """Run `bench` in this process and return its figures (the JSON record of one benchmark).
 
     `start`: a run directory of the benchmark's case (`rsmps run CASE --spacing ... --out DIR`)
     whose checkpoint the steps start from, to measure a developed flow instead of the tank at
     rest. Peak memory is the process's: call this once per process for a per-case figure.
+    `scaling_steps`: steps of the thread-scaling measurement after the measured ones
+    (`measure_scaling`; default: the benchmark's).
     """
     n_steps = bench.steps if steps is None else steps
     if n_steps < 1:
@@ -295,6 +340,7 @@ def measure(
     }
     pcg = int(after["pcg_iterations"]) - int(before["pcg_iterations"])
     peak = _peak_rss_bytes()  # before the bandwidth arrays below are allocated
+    scaling = measure_scaling(sim, bench.scaling_steps if scaling_steps is None else scaling_steps)
     bandwidth = measure_bandwidth(sim, threads)
     return {
         "benchmark": bench.name,
@@ -345,6 +391,7 @@ def measure(
             "this benchmark; it includes the interpreter and numpy",
         },
         "bandwidth": bandwidth,
+        "scaling": scaling,
         "setup_seconds": {
             "load_case": t1 - t0,
             "build_particles": t2 - t1,
@@ -443,6 +490,18 @@ def format_block(r: dict[str, Any], machine: dict[str, Any]) -> str:
             f"{bw['triad_large_gb_per_s']:.1f} GB/s over 768 MiB "
             f"({100 * bw['matvec_fraction_of_triad_large']:.0f} %)"
         )
+    sc = r.get("scaling")
+    if sc:
+        t = sc["threads"]
+        by_phase = ", ".join(
+            f"{k} {v:.2f}x" for k, v in sc["phase_speedup"].items() if k != "probes"
+        )
+        lines.append(
+            f"  scaling      1 -> {t} threads {sc['speedup']:.2f}x "
+            f"({_seconds(sc['seconds_per_step']['1'])} / "
+            f"{_seconds(sc['seconds_per_step'][str(t)])} per step, {sc['steps_each']} steps "
+            f"each, alternately); by phase: {by_phase}"
+        )
     lines += [
         f"  peak memory  {_bytes(m['peak_rss_bytes'])} (process peak RSS), "
         f"{m['peak_rss_bytes_per_particle']:,.0f} B per particle{above_text}",
@@ -496,6 +555,13 @@ def _parser() -> argparse.ArgumentParser:
         help=f"warm-up steps, not counted (default {DEFAULT_WARMUP})",
     )
     p.add_argument("--threads", type=int, help="rayon threads (default: all usable CPUs)")
+    p.add_argument(
+        "--scaling",
+        type=int,
+        metavar="N",
+        help="steps on each of 1 and --threads threads, alternately, for the speed-up "
+        "(default: 20 for B2, else 0: not measured)",
+    )
     p.add_argument("--json", type=Path, metavar="PATH", help="write all figures as JSON")
     p.add_argument(
         "--cases", type=Path, metavar="DIR", help=f"cases directory (default {default_cases_dir()})"
@@ -528,6 +594,8 @@ def _child_args(args: argparse.Namespace, name: str, json_path: Path) -> list[st
         cmd += ["--cases", str(args.cases)]
     if args.start is not None:
         cmd += ["--from", str(args.start)]
+    if args.scaling is not None:
+        cmd += ["--scaling", str(args.scaling)]
     return cmd
 
 
@@ -541,6 +609,7 @@ def _run_one(args: argparse.Namespace) -> int:
             threads=args.threads,
             cases_dir=args.cases,
             start=args.start,
+            scaling_steps=args.scaling,
         )
     except (RsmpsError, RuntimeError, OSError) as e:  # incl. the extension's SolverError
         print(f"rsmps.bench {args.one}: {type(e).__name__}: {e}", file=sys.stderr)
@@ -578,6 +647,11 @@ def _run_all(args: argparse.Namespace, names: list[str]) -> int:
                 f"{r['particle_steps_per_second']:.3g} particle-steps/s  "
                 f"PCG {r['pcg_iterations_per_step']:.1f} it/step  "
                 f"{r['memory']['peak_rss_bytes_per_particle']:,.0f} B/particle"
+                + (
+                    f"  1 -> {r['scaling']['threads']} threads {r['scaling']['speedup']:.2f}x"
+                    if r.get("scaling")
+                    else ""
+                )
             )
     if args.json is not None:
         _write_json(args.json, _document(results, machine))
@@ -594,6 +668,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(f"--warmup {args.warmup}: must be >= 0")
     if args.threads is not None and args.threads < 1:
         parser.error(f"--threads {args.threads}: must be >= 1")
+    if args.scaling is not None and args.scaling < 0:
+        parser.error(f"--scaling {args.scaling}: must be >= 0")
     if args.one is not None:
         if args.benchmarks:
             parser.error("--one runs a single benchmark: give no other benchmark names")
