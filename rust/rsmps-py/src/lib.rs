@@ -286,9 +286,7 @@ fn thread_pool(threads: Option<usize>) -> PyResult<rayon::ThreadPool> {
         .map_err(|e| PyRuntimeError::new_err(format!("cannot start the solver threads: {e}")))
 }
 
-/// Runs `f` on `pool`'s threads with the GIL released: the step's parallel loops then start
-/// from a worker of the pool (the caller's thread only waits), not from a thread outside it
-/// that would hand every loop over to the pool and wait for its end.
+/// Runs `f` on `pool`'s threads with the GIL released (the caller's thread waits).
 fn on<R: Send>(py: Python<'_>, pool: &rayon::ThreadPool, f: impl FnOnce() -> R + Send) -> R {
     py.detach(|| pool.install(f))
 }
@@ -518,6 +516,9 @@ struct Simulation {
     inner: Inner,
     /// The threads of every parallel loop of this simulation (see `set_threads`).
     pool: rayon::ThreadPool,
+    /// The pool before the last `set_threads`, kept for a switch back (the benchmark's
+    /// alternating steps would otherwise start new threads every step).
+    spare: Option<rayon::ThreadPool>,
 }
 
 #[pymethods]
@@ -560,7 +561,11 @@ impl Simulation {
                 )))
             }
         };
-        Ok(Simulation { inner, pool })
+        Ok(Simulation {
+            inner,
+            pool,
+            spare: None,
+        })
     }
 
     /// Threads of this simulation's parallel loops.
@@ -571,9 +576,14 @@ impl Simulation {
 
     /// Runs the following steps on `threads` threads (results do not depend on the count).
     fn set_threads(&mut self, threads: usize) -> PyResult<()> {
-        if threads != self.pool.current_num_threads() {
-            self.pool = thread_pool(Some(threads))?;
+        if threads == self.pool.current_num_threads() {
+            return Ok(());
         }
+        let next = match self.spare.take() {
+            Some(p) if p.current_num_threads() == threads => p,
+            _ => thread_pool(Some(threads))?,
+        };
+        self.spare = Some(std::mem::replace(&mut self.pool, next));
         Ok(())
     }
 

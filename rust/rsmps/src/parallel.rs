@@ -6,6 +6,8 @@
 use rayon::prelude::*;
 use std::marker::PhantomData;
 use std::ops::Range;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 
 /// Chunk length of every deterministic reduction.
 pub const CHUNK: usize = 2048;
@@ -53,6 +55,54 @@ pub fn dot2(a: &[f64], b: &[f64], c: &[f64], partials: &mut Vec<(f64, f64)>) -> 
         .iter()
         .fold((-0.0, -0.0), |(s, t), &(x, y)| (s + x, t + y))
 }
+
+/// Runs `f` on a thread of the current pool (the global one when called from outside any), with
+/// the pool's other threads looking for work without pause until `f` returns.
+///
+/// A step is hundreds of short parallel loops (a PCG iteration alone forks about fifteen) with
+/// serial stretches between them (the coarse multigrid levels, prefix sums). Idle, a rayon
+/// worker soon goes to sleep, and on a virtual machine waking it (and then the thread that
+/// waits for it) costs tens of microseconds, as much as a short loop's whole parallel part. The
+/// other threads therefore spin here, each stealing the loops' halves as soon as they are
+/// forked, as an OpenMP team waits actively between its parallel regions. Scheduling only:
+/// results are unchanged.
+pub fn on_busy_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
+    rayon::scope(|_| {
+        let Some(me) = rayon::current_thread_index() else {
+            return f();
+        };
+        if rayon::current_num_threads() < 2 {
+            return f();
+        }
+        /// Sets the flag when dropped, also when `f` panics: the spinners always stop.
+        struct Stop(Arc<AtomicBool>);
+        impl Drop for Stop {
+            fn drop(&mut self) {
+                self.0.store(true, Ordering::Release);
+            }
+        }
+        let stop = Stop(Arc::new(AtomicBool::new(false)));
+        let done = Arc::clone(&stop.0);
+        // One task per thread, each run by its own thread only (the caller's returns at once).
+        rayon::spawn_broadcast(move |ctx| {
+            if ctx.index() == me {
+                return;
+            }
+            while !done.load(Ordering::Acquire) {
+                if rayon::yield_now() == Some(rayon::Yield::Idle) {
+                    for _ in 0..SPIN_PAUSES {
+                        std::hint::spin_loop();
+                    }
+                }
+            }
+        });
+        f()
+    })
+}
+
+/// Pause instructions between two looks for work of a spinning thread (see [`on_busy_pool`]):
+/// a few hundred cycles, so that the looks do not crowd the deques they read.
+const SPIN_PAUSES: usize = 8;
 
 /// A mutable slice that parallel tasks write through at provably disjoint ranges.
 pub struct DisjointSlice<'a, T> {
@@ -102,6 +152,36 @@ pub fn prefix_sum(counts: &[u32], offsets: &mut Vec<usize>) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_busy_pool_runs_the_work_and_stops_spinning() {
+        let a: Vec<f64> = (0..100_003).map(|i| (i as f64 * 0.37).sin()).collect();
+        let mut p = Vec::new();
+        let plain = dot(&a, &a, &mut p);
+        for threads in [1, 2, 3] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            // Nested, as a step inside a run would be; the loops' halves are stolen by the
+            // spinning threads.
+            let d = pool.install(|| on_busy_pool(|| on_busy_pool(|| dot(&a, &a, &mut Vec::new()))));
+            assert_eq!(d.to_bits(), plain.to_bits());
+            // A panic inside stops the spinners too: the pool still runs a loop on every
+            // thread afterwards (a thread left spinning would never take its part).
+            let caught =
+                pool.install(|| std::panic::catch_unwind(|| on_busy_pool(|| panic!("inside"))));
+            assert!(caught.is_err());
+            let seen: std::collections::BTreeSet<usize> =
+                pool.broadcast(|ctx| ctx.index()).into_iter().collect();
+            assert_eq!(seen.len(), threads);
+        }
+        // From outside any pool: on the global one.
+        assert_eq!(
+            on_busy_pool(|| dot(&a, &a, &mut p)).to_bits(),
+            plain.to_bits()
+        );
+    }
 
     #[test]
     fn dot_is_the_same_for_any_pool() {

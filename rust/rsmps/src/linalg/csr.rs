@@ -1,7 +1,15 @@
 //! Compressed sparse rows, with values stored in `f64` or `f32`.
 
 use super::chunk_sums::{self, Lanes};
-use crate::parallel::CHUNK;
+
+/// Rows per task of the row-wise products (`mul`, `residual`, `jacobi_sweep`; each row a gather,
+/// so the pieces do not change a result). Rayon splits a loop only as far as its threads take
+/// the pieces, so small pieces cost little on a large matrix, and they let a multigrid level
+/// of 10,000 rows (B2's first coarse one) run in 20 pieces instead of 5: the pieces of 2,048 rows
+/// left one of two threads a piece behind on every pass (the coarse levels' part of a
+/// preconditioner application went from 1.15–1.28× to 1.40–1.46× faster on two threads than
+/// on one, `tank_bench` steps alternately on both).
+pub const ROW_PIECE: usize = 512;
 use rayon::prelude::*;
 
 /// A stored matrix value: products and sums are carried out in `f64` whatever the storage.
@@ -173,13 +181,13 @@ impl<'a, V: Entry> Csr<'a, V> {
         chunk_sums::each_row(self.row_ptr, self.col, self.val, rows, x, f)
     }
 
-    /// Calls `f(first_row, y_chunk)` for [`CHUNK`]-row pieces of `y` in parallel.
+    /// Calls `f(first_row, y_piece)` for [`ROW_PIECE`]-row pieces of `y` in parallel.
     #[inline(always)]
     fn for_row_chunks(&self, y: &mut [f64], f: impl Fn(usize, &mut [f64]) + Sync + Send) {
         assert_eq!(y.len(), self.n(), "length of the output");
-        y.par_chunks_mut(CHUNK)
+        y.par_chunks_mut(ROW_PIECE)
             .enumerate()
-            .for_each(|(c, yc)| f(c * CHUNK, yc));
+            .for_each(|(c, yc)| f(c * ROW_PIECE, yc));
     }
 
     /// `y = A x`, parallel over rows (each row a gather: deterministic).

@@ -230,9 +230,10 @@ impl<const D: usize> Multigrid<D> {
     }
 }
 
-/// Vector loops of a level run in pieces of this many rows (a level smaller than two pieces
-/// runs on one thread: its loops are too short to pay for a fork).
-const PIECE: usize = crate::parallel::CHUNK;
+/// Vector loops of a level run in pieces of at least this many rows (a level smaller than two
+/// pieces runs on one thread: its loops are too short to pay for a fork), as its row products
+/// do ([`super::csr::ROW_PIECE`]).
+const PIECE: usize = super::csr::ROW_PIECE;
 
 /// Damped-Jacobi smoothing of `A x = b` from `x = 0`: `x = ω D⁻¹ b`, then `sweeps − 1` more
 /// sweeps (`r` is scratch; the vectors are swapped, not copied).
