@@ -100,6 +100,8 @@ def test_bench_b1_tiny(tmp_path: Path) -> None:
         assert _positive(one) and _positive(many)
         assert sc["speedup"] == pytest.approx(one / many)
         assert _positive(sc["phase_speedup"]["solve"])
+        assert set(sc["machine_speedup"]) == {"compute", "triad"}
+        assert all(_positive(v) for v in sc["machine_speedup"].values())
         assert "1 -> " in proc.stdout
     mem = r["memory"]
     assert _positive(mem["peak_rss_bytes"])

@@ -6,7 +6,14 @@ from typing import Any, Self, final
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["Simulation", "SolverError", "__version__", "stream_triad", "vector_loops"]
+__all__ = [
+    "Simulation",
+    "SolverError",
+    "__version__",
+    "compute_seconds",
+    "stream_triad",
+    "vector_loops",
+]
 __version__: str
 
 class SolverError(RuntimeError):
@@ -86,4 +93,7 @@ class Simulation:
 def stream_triad(
     elements: int, repeats: int = 10, threads: int | None = None
 ) -> tuple[float, float]: ...
+def compute_seconds(
+    tasks: int, length: int, repeats: int = 5, threads: int | None = None
+) -> float: ...
 def vector_loops() -> str: ...

@@ -231,12 +231,34 @@ def measure_bandwidth(sim: Any, threads: int | None) -> dict[str, Any]:
     }
 
 
+COMPUTE_TASKS, COMPUTE_LENGTH = 64, 300_000
+"""The compute-bound reference of the thread scaling: chains and multiply-adds per chain (about
+20 ms on one core)."""
+
+
+def machine_scaling(threads: int, rounds: int = 3) -> dict[str, float]:
+    """What the machine itself gives from one thread to `threads` in these minutes: the
+    compute-bound reference (cores alone) and the STREAM triad over 3 x 256 MiB (main memory),
+    each measured alternately on both counts, best of `rounds`."""
+    from rsmps._rsmps import compute_seconds, stream_triad
+
+    best: dict[str, dict[int, float]] = {"compute": {}, "triad": {}}
+    for _ in range(rounds):
+        for t in (1, threads):
+            c = compute_seconds(COMPUTE_TASKS, COMPUTE_LENGTH, 1, t)
+            _, s = stream_triad(LARGE_TRIAD_ELEMENTS, 1, t)
+            best["compute"][t] = min(c, best["compute"].get(t, c))
+            best["triad"][t] = min(s, best["triad"].get(t, s))
+    return {k: v[1] / v[threads] for k, v in best.items()}
+
+
 def measure_scaling(sim: Any, steps: int) -> dict[str, Any] | None:
     """Speed-up from one thread to the simulation's threads: `steps` steps on each, alternately
     one on one thread and one on all (`Simulation.set_threads`), each timed by itself. Two runs
     one after the other would compare different minutes of a machine whose speed drifts (by
-    10-40 % from hour to hour on a shared host); alternating steps sees the same minutes.
-    None when the simulation runs on one thread."""
+    10-40 % from hour to hour on a shared host); alternating steps sees the same minutes. With
+    it, what the machine gives in the same minutes (`machine_scaling`). None when the
+    simulation runs on one thread."""
     threads = int(sim.threads)
     if threads < 2 or steps < 1:
         return None
@@ -257,6 +279,7 @@ def measure_scaling(sim: Any, steps: int) -> dict[str, Any] | None:
     return {
         "threads": threads,
         "steps_each": steps,
+        "machine_speedup": machine_scaling(threads),
         "seconds_per_step": {"1": wall[1] / steps, str(threads): wall[threads] / steps},
         "speedup": wall[1] / wall[threads],
         "phase_speedup": {
@@ -500,7 +523,9 @@ def format_block(r: dict[str, Any], machine: dict[str, Any]) -> str:
             f"  scaling      1 -> {t} threads {sc['speedup']:.2f}x "
             f"({_seconds(sc['seconds_per_step']['1'])} / "
             f"{_seconds(sc['seconds_per_step'][str(t)])} per step, {sc['steps_each']} steps "
-            f"each, alternately); by phase: {by_phase}"
+            f"each, alternately); by phase: {by_phase}; the machine in the same minutes: "
+            f"compute-bound reference {sc['machine_speedup']['compute']:.2f}x, "
+            f"triad over 768 MiB {sc['machine_speedup']['triad']:.2f}x"
         )
     lines += [
         f"  peak memory  {_bytes(m['peak_rss_bytes'])} (process peak RSS), "

@@ -864,12 +864,26 @@ fn stream_triad(
     repeats: usize,
     threads: Option<usize>,
 ) -> PyResult<(f64, f64)> {
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads.unwrap_or(0))
-        .build()
-        .map_err(|e| PyValueError::new_err(e.to_string()))?;
-    let r = py.detach(|| pool.install(|| rsmps::bandwidth::triad(elements, repeats)));
+    let pool = thread_pool(threads)?;
+    let r = on(py, &pool, || rsmps::bandwidth::triad(elements, repeats));
     Ok((r.bytes, r.seconds))
+}
+
+/// Best seconds of `repeats` runs of the compute-bound reference (`tasks` chains of `length`
+/// dependent multiply-adds, no memory traffic) on a pool of `threads` threads.
+#[pyfunction]
+#[pyo3(signature = (tasks, length, repeats = 5, threads = None))]
+fn compute_seconds(
+    py: Python<'_>,
+    tasks: usize,
+    length: u64,
+    repeats: usize,
+    threads: Option<usize>,
+) -> PyResult<f64> {
+    let pool = thread_pool(threads)?;
+    Ok(on(py, &pool, || {
+        rsmps::bandwidth::compute(tasks, length, repeats)
+    }))
 }
 
 /// The vector loops this CPU runs for the row products and the neighbour search: `"avx2"`
@@ -888,6 +902,7 @@ fn vector_loops() -> &'static str {
 fn _rsmps(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Simulation>()?;
     m.add_function(wrap_pyfunction!(stream_triad, m)?)?;
+    m.add_function(wrap_pyfunction!(compute_seconds, m)?)?;
     m.add_function(wrap_pyfunction!(vector_loops, m)?)?;
     m.add("SolverError", m.py().get_type::<SolverError>())?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;

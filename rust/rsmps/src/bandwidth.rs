@@ -1,6 +1,7 @@
 //! Memory-bandwidth figures for the benchmark (SPEC §7): the STREAM triad `a = b + s c` and the
 //! pressure matrix's product, measured in the same process so that the product's rate can be
-//! read as a fraction of what the machine's memory delivers.
+//! read as a fraction of what the machine's memory delivers; and a compute-bound reference for
+//! the thread scaling.
 //!
 //! Bytes are counted as STREAM counts them: the triad moves `3 × 8` bytes per element (two
 //! reads, one write; the write-allocate read is not counted). The product `y = A x` by the
@@ -59,6 +60,24 @@ pub fn triad(len: usize, repeats: usize) -> Rate {
         bytes: 24.0 * len as f64,
         seconds,
     }
+}
+
+/// Best seconds of `repeats` runs of a compute-bound reference: `tasks` independent chains of
+/// `length` dependent integer multiply-adds each, parallel over the current rayon pool, with no
+/// memory traffic. How its time falls from one thread to several is what the cores alone give
+/// (frequency, other tenants of the host), against which the solver's speed-up is read.
+pub fn compute(tasks: usize, length: u64, repeats: usize) -> f64 {
+    best(repeats, || {
+        let x = (0..tasks as u64)
+            .into_par_iter()
+            .map(|t| {
+                (0..length).fold(t, |x, i| {
+                    std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(i))
+                })
+            })
+            .reduce(|| 0, |a, b| a ^ b);
+        std::hint::black_box(x);
+    })
 }
 
 /// The product `y = A x` of the solver, best of `repeats`.
