@@ -108,8 +108,6 @@ def create_simulation(
     """A core `Simulation` at t = 0 with the particles at rest, the case's probes added and its
     motion set."""
     ext = _extension()
-    if threads is not None and threads < 1:
-        raise CaseError(f"threads = {threads}: must be >= 1")
     with _solver_errors():
         try:
             sim: Simulation = ext.Simulation(

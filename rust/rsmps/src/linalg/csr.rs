@@ -1,6 +1,7 @@
 //! Compressed sparse rows, with values stored in `f64` or `f32`.
 
 use super::chunk_sums::{self, Lanes};
+use rayon::prelude::*;
 
 /// Rows per task of the row-wise products (`mul`, `residual`, `jacobi_sweep`; each row a gather,
 /// so the pieces do not change a result). Rayon splits a loop only as far as its threads take
@@ -10,7 +11,6 @@ use super::chunk_sums::{self, Lanes};
 /// preconditioner application went from 1.15–1.28× to 1.40–1.46× faster on two threads than
 /// on one, `tank_bench` steps alternately on both).
 pub const ROW_PIECE: usize = 512;
-use rayon::prelude::*;
 
 /// A stored matrix value: products and sums are carried out in `f64` whatever the storage.
 ///
