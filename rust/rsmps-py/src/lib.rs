@@ -8,6 +8,7 @@ use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use rsmps::motion::{Dof, Harmonic, Kinematics, Motion, Spline};
+use rsmps::parallel::BusyPool;
 use rsmps::step::{StepRecord, StepStats};
 use rsmps::{Error, GradientModel, Kind, Params, PreconditionerKind, State, Vector};
 use std::time::{Duration, Instant};
@@ -229,7 +230,7 @@ fn motion_from(
 }
 
 fn build<const D: usize>(
-    pool: &rayon::ThreadPool,
+    pool: &mut BusyPool,
     positions: &PyReadonlyArray2<'_, f64>,
     velocities: &PyReadonlyArray2<'_, f64>,
     kind: &PyReadonlyArray1<'_, u8>,
@@ -276,19 +277,17 @@ fn build<const D: usize>(
 }
 
 /// A pool of `threads` threads (`None`: rayon's default, `RAYON_NUM_THREADS` or every CPU).
-fn thread_pool(threads: Option<usize>) -> PyResult<rayon::ThreadPool> {
+fn thread_pool(threads: Option<usize>) -> PyResult<BusyPool> {
     if threads == Some(0) {
         return Err(PyValueError::new_err("threads = 0: must be >= 1"));
     }
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(threads.unwrap_or(0))
-        .build()
+    BusyPool::new(threads)
         .map_err(|e| PyRuntimeError::new_err(format!("cannot start the solver threads: {e}")))
 }
 
 /// Runs `f` on `pool`'s threads with the GIL released (the caller's thread waits).
-fn on<R: Send>(py: Python<'_>, pool: &rayon::ThreadPool, f: impl FnOnce() -> R + Send) -> R {
-    py.detach(|| pool.install(f))
+fn on<R: Send>(py: Python<'_>, pool: &mut BusyPool, f: impl FnOnce() -> R + Send) -> R {
+    py.detach(|| pool.run(f))
 }
 
 fn array2<'py, const D: usize>(py: Python<'py>, v: &[Vector<D>]) -> Bound<'py, PyArray2<f64>> {
@@ -514,11 +513,12 @@ fn state_from_dict<const D: usize>(d: &Bound<'_, PyDict>) -> PyResult<State<D>> 
 #[pyclass(module = "rsmps._rsmps")]
 struct Simulation {
     inner: Inner,
-    /// The threads of every parallel loop of this simulation (see `set_threads`).
-    pool: rayon::ThreadPool,
+    /// The threads of every parallel loop of this simulation (see `set_threads`), its own: a
+    /// busy pool is for one caller at a time.
+    pool: BusyPool,
     /// The pool before the last `set_threads`, kept for a switch back (the benchmark's
     /// alternating steps would otherwise start new threads every step).
-    spare: Option<rayon::ThreadPool>,
+    spare: Option<BusyPool>,
 }
 
 #[pymethods]
@@ -534,11 +534,11 @@ impl Simulation {
         domain_max: Vec<f64>,
         threads: Option<usize>,
     ) -> PyResult<Self> {
-        let pool = thread_pool(threads)?;
+        let mut pool = thread_pool(threads)?;
         let d = positions.as_array().ncols();
         let inner = match d {
             2 => Inner::D2(build::<2>(
-                &pool,
+                &mut pool,
                 &positions,
                 &velocities,
                 &kind,
@@ -547,7 +547,7 @@ impl Simulation {
                 &domain_max,
             )?),
             3 => Inner::D3(build::<3>(
-                &pool,
+                &mut pool,
                 &positions,
                 &velocities,
                 &kind,
@@ -571,16 +571,16 @@ impl Simulation {
     /// Threads of this simulation's parallel loops.
     #[getter]
     fn threads(&self) -> usize {
-        self.pool.current_num_threads()
+        self.pool.threads()
     }
 
     /// Runs the following steps on `threads` threads (results do not depend on the count).
     fn set_threads(&mut self, threads: usize) -> PyResult<()> {
-        if threads == self.pool.current_num_threads() {
+        if threads == self.pool.threads() {
             return Ok(());
         }
         let next = match self.spare.take() {
-            Some(p) if p.current_num_threads() == threads => p,
+            Some(p) if p.threads() == threads => p,
             _ => thread_pool(Some(threads))?,
         };
         self.spare = Some(std::mem::replace(&mut self.pool, next));
@@ -693,7 +693,7 @@ impl Simulation {
                     true
                 } else {
                     let start = Instant::now();
-                    on(py, &self.pool, || {
+                    on(py, &mut self.pool, || {
                         s.advance_to(t, || start.elapsed() > Duration::from_millis(200))
                     })
                     .map_err(to_py)?;
@@ -709,7 +709,7 @@ impl Simulation {
 
     /// One time step.
     fn step(&mut self, py: Python<'_>) -> PyResult<()> {
-        with_sim!(&mut self.inner, s, _D => on(py, &self.pool, || s.step().map(|_| ())).map_err(to_py))
+        with_sim!(&mut self.inner, s, _D => on(py, &mut self.pool, || s.step().map(|_| ())).map_err(to_py))
     }
 
     /// `(time (K,), value (K, M) in Pa, validity (K, M))`; empties the buffer.
@@ -763,7 +763,7 @@ impl Simulation {
     fn restore(&mut self, py: Python<'_>, state: &Bound<'_, PyDict>) -> PyResult<()> {
         with_sim!(&mut self.inner, s, D => {
             let st = state_from_dict::<D>(state)?;
-            on(py, &self.pool, || s.restore(st)).map_err(to_py)
+            on(py, &mut self.pool, || s.restore(st)).map_err(to_py)
         })
     }
 
@@ -829,9 +829,9 @@ impl Simulation {
     /// `(bytes, seconds)` of one product `y = A x` with the last step's pressure matrix (the
     /// PCG's, by its upper triangle), best of `repeats` (the benchmark's roofline; GIL released).
     #[pyo3(signature = (repeats = 20))]
-    fn matvec_rate(&self, py: Python<'_>, repeats: usize) -> (f64, f64) {
+    fn matvec_rate(&mut self, py: Python<'_>, repeats: usize) -> (f64, f64) {
         with_sim!(&self.inner, s, _D => {
-            let r = on(py, &self.pool, || s.matvec_rate(repeats));
+            let r = on(py, &mut self.pool, || s.matvec_rate(repeats));
             (r.bytes, r.seconds)
         })
     }
@@ -848,7 +848,7 @@ impl Simulation {
                 sec.set_item(k, v)?;
             }
             d.set_item("seconds", sec)?;
-            d.set_item("threads", self.pool.current_num_threads())?;
+            d.set_item("threads", self.pool.threads())?;
             Ok(d)
         })
     }
@@ -864,8 +864,8 @@ fn stream_triad(
     repeats: usize,
     threads: Option<usize>,
 ) -> PyResult<(f64, f64)> {
-    let pool = thread_pool(threads)?;
-    let r = on(py, &pool, || rsmps::bandwidth::triad(elements, repeats));
+    let mut pool = thread_pool(threads)?;
+    let r = on(py, &mut pool, || rsmps::bandwidth::triad(elements, repeats));
     Ok((r.bytes, r.seconds))
 }
 
@@ -880,8 +880,8 @@ fn compute_seconds(
     repeats: usize,
     threads: Option<usize>,
 ) -> PyResult<f64> {
-    let pool = thread_pool(threads)?;
-    Ok(on(py, &pool, || {
+    let mut pool = thread_pool(threads)?;
+    Ok(on(py, &mut pool, || {
         rsmps::bandwidth::compute(tasks, length, repeats)
     }))
 }

@@ -74,10 +74,9 @@ fn main() {
     params.preconditioner = PreconditionerKind::parse(pc).unwrap();
     let vel = vec![Vector::<3>::zeros(); n];
     let mut sim = Simulation::new(params, pos, vel, kind, lo, hi).unwrap();
-    println!(
-        "particles {n}, fluid {fluid}, threads {}",
-        rayon::current_num_threads()
-    );
+    // The steps on a busy pool, as the Python layer runs them (`RAYON_NUM_THREADS` threads).
+    let mut pool = rsmps::parallel::BusyPool::new(None).unwrap();
+    println!("particles {n}, fluid {fluid}, threads {}", pool.threads());
     let t0 = Instant::now();
     // Allocations of the steps after the first five (workspaces grow during those).
     let mut counted = (0, 0);
@@ -86,7 +85,7 @@ fn main() {
             counted = (ALLOCATIONS.load(Relaxed), ALLOCATED.load(Relaxed));
         }
         let before = ALLOCATIONS.load(Relaxed);
-        let st = *sim.step().unwrap();
+        let st = pool.run(|| *sim.step().unwrap());
         let during = ALLOCATIONS.load(Relaxed) - before;
         if s >= 5 && during > 0 && std::env::var_os("TANK_BENCH_ALLOCS").is_some() {
             println!("step {s}: {during} allocations");

@@ -6,7 +6,7 @@
 use rayon::prelude::*;
 use std::marker::PhantomData;
 use std::ops::Range;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Arc;
 
 /// Chunk length of every deterministic reduction.
@@ -56,51 +56,90 @@ pub fn dot2(a: &[f64], b: &[f64], c: &[f64], partials: &mut Vec<(f64, f64)>) -> 
         .fold((-0.0, -0.0), |(s, t), &(x, y)| (s + x, t + y))
 }
 
-/// Runs `f` on a thread of the current pool (the global one when called from outside any), with
-/// the pool's other threads looking for work without pause until `f` returns.
+/// A rayon pool that runs one caller's work at a time ([`BusyPool::run`] takes `&mut self`, and
+/// the pool is not reachable otherwise), with its other threads spinning for work meanwhile.
 ///
 /// A step is hundreds of short parallel loops (a PCG iteration alone forks about fifteen) with
 /// serial stretches between them (the coarse multigrid levels, prefix sums). Idle, a rayon
 /// worker soon goes to sleep, and on a virtual machine waking it (and then the thread that
-/// waits for it) costs tens of microseconds, as much as a short loop's whole parallel part. The
-/// other threads therefore spin here, each stealing the loops' halves as soon as they are
-/// forked, as an OpenMP team waits actively between its parallel regions. Scheduling only:
-/// results are unchanged.
-pub fn on_busy_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
-    rayon::scope(|_| {
-        let Some(me) = rayon::current_thread_index() else {
-            return f();
-        };
-        if rayon::current_num_threads() < 2 {
-            return f();
-        }
-        /// Sets the flag when dropped, also when `f` panics: the spinners always stop.
-        struct Stop(Arc<AtomicBool>);
-        impl Drop for Stop {
-            fn drop(&mut self) {
-                self.0.store(true, Ordering::Release);
-            }
-        }
-        let stop = Stop(Arc::new(AtomicBool::new(false)));
-        let done = Arc::clone(&stop.0);
-        // One task per thread, each run by its own thread only (the caller's returns at once).
-        rayon::spawn_broadcast(move |ctx| {
-            if ctx.index() == me {
-                return;
-            }
-            while !done.load(Ordering::Acquire) {
-                if rayon::yield_now() == Some(rayon::Yield::Idle) {
-                    for _ in 0..SPIN_PAUSES {
-                        std::hint::spin_loop();
-                    }
-                }
-            }
-        });
-        f()
-    })
+/// waits for it) costs tens of microseconds, as much as a short loop's whole parallel part. In
+/// [`BusyPool::run`] the other threads therefore spin, each stealing the loops' halves as soon
+/// as they are forked, as an OpenMP team waits actively between its parallel regions.
+/// Scheduling only: results are unchanged.
+///
+/// Why a pool of its own: a spinning thread that took its spinning task while in the middle of
+/// other work (a half of another caller's loop, waiting inside it) would keep that work from
+/// finishing until this caller's work ends, and two such callers can wait on each other for
+/// ever. So the spinning is only for a pool with one caller, and the work starts only once
+/// every other thread is in its spinning loop (then it takes the work's halves from inside
+/// that loop, never the loop on top of a half).
+#[derive(Debug)]
+pub struct BusyPool {
+    pool: rayon::ThreadPool,
 }
 
-/// Pause instructions between two looks for work of a spinning thread (see [`on_busy_pool`]):
+impl BusyPool {
+    /// A pool of `threads` threads (`None`: rayon's default, `RAYON_NUM_THREADS` or every CPU).
+    pub fn new(threads: Option<usize>) -> Result<Self, rayon::ThreadPoolBuildError> {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads.unwrap_or(0))
+            .build()?;
+        Ok(BusyPool { pool })
+    }
+
+    pub fn threads(&self) -> usize {
+        self.pool.current_num_threads()
+    }
+
+    /// Runs `f` on a thread of this pool, the other threads spinning for work until it returns
+    /// (also when it panics).
+    pub fn run<R: Send>(&mut self, f: impl FnOnce() -> R + Send) -> R {
+        self.pool.install(|| {
+            let others = rayon::current_num_threads() - 1;
+            let me = rayon::current_thread_index().expect("install runs on the pool");
+            if others == 0 {
+                return f();
+            }
+            /// Sets `done` when dropped, also when `f` panics: the spinners always stop.
+            struct Stop(Arc<Team>);
+            impl Drop for Stop {
+                fn drop(&mut self) {
+                    self.0.done.store(true, Ordering::Release);
+                }
+            }
+            let team = Arc::new(Team::default());
+            let stop = Stop(Arc::clone(&team));
+            let spinners = Arc::clone(&team);
+            // One task per thread, each run by its own thread only (the caller's returns at once).
+            rayon::spawn_broadcast(move |ctx| {
+                if ctx.index() == me {
+                    return;
+                }
+                spinners.started.fetch_add(1, Ordering::AcqRel);
+                while !spinners.done.load(Ordering::Acquire) {
+                    if rayon::yield_now() == Some(rayon::Yield::Idle) {
+                        for _ in 0..SPIN_PAUSES {
+                            std::hint::spin_loop();
+                        }
+                    }
+                }
+            });
+            while stop.0.started.load(Ordering::Acquire) < others {
+                std::hint::spin_loop();
+            }
+            f()
+        })
+    }
+}
+
+/// The state [`BusyPool::run`] shares with its spinning threads.
+#[derive(Debug, Default)]
+struct Team {
+    started: AtomicUsize,
+    done: AtomicBool,
+}
+
+/// Pause instructions between two looks for work of a spinning thread (see [`BusyPool`]):
 /// a few hundred cycles, so that the looks do not crowd the deques they read.
 const SPIN_PAUSES: usize = 8;
 
@@ -156,31 +195,45 @@ mod tests {
     #[test]
     fn a_busy_pool_runs_the_work_and_stops_spinning() {
         let a: Vec<f64> = (0..100_003).map(|i| (i as f64 * 0.37).sin()).collect();
-        let mut p = Vec::new();
-        let plain = dot(&a, &a, &mut p);
+        let plain = dot(&a, &a, &mut Vec::new());
         for threads in [1, 2, 3] {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .unwrap();
-            // Nested, as a step inside a run would be; the loops' halves are stolen by the
-            // spinning threads.
-            let d = pool.install(|| on_busy_pool(|| on_busy_pool(|| dot(&a, &a, &mut Vec::new()))));
-            assert_eq!(d.to_bits(), plain.to_bits());
-            // A panic inside stops the spinners too: the pool still runs a loop on every
-            // thread afterwards (a thread left spinning would never take its part).
-            let caught =
-                pool.install(|| std::panic::catch_unwind(|| on_busy_pool(|| panic!("inside"))));
+            let mut pool = BusyPool::new(Some(threads)).unwrap();
+            assert_eq!(pool.threads(), threads);
+            for _ in 0..200 {
+                let d = pool.run(|| dot(&a, &a, &mut Vec::new()));
+                assert_eq!(d.to_bits(), plain.to_bits());
+            }
+            // A panic inside stops the spinners too: the next run's work starts only once
+            // every other thread has started spinning for it, so it would hang on one left
+            // spinning.
+            let caught = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                pool.run(|| panic!("inside"))
+            }));
             assert!(caught.is_err());
-            let seen: std::collections::BTreeSet<usize> =
-                pool.broadcast(|ctx| ctx.index()).into_iter().collect();
-            assert_eq!(seen.len(), threads);
+            assert_eq!(
+                pool.run(|| dot(&a, &a, &mut Vec::new())).to_bits(),
+                plain.to_bits()
+            );
         }
-        // From outside any pool: on the global one.
-        assert_eq!(
-            on_busy_pool(|| dot(&a, &a, &mut p)).to_bits(),
-            plain.to_bits()
-        );
+    }
+
+    /// Many busy pools driven at once from threads of their own, more threads than cores, all
+    /// spinning: every run ends.
+    #[test]
+    fn busy_pools_side_by_side_all_finish() {
+        let a: Vec<f64> = (0..50_000).map(|i| (i as f64 * 0.11).cos()).collect();
+        let plain = dot(&a, &a, &mut Vec::new());
+        std::thread::scope(|s| {
+            for _ in 0..4 {
+                s.spawn(|| {
+                    let mut pool = BusyPool::new(Some(2)).unwrap();
+                    for _ in 0..300 {
+                        let d = pool.run(|| dot(&a, &a, &mut Vec::new()));
+                        assert_eq!(d.to_bits(), plain.to_bits());
+                    }
+                });
+            }
+        });
     }
 
     #[test]

@@ -539,7 +539,7 @@ impl<const D: usize> Simulation<D> {
         t: f64,
         mut interrupted: impl FnMut() -> bool + Send,
     ) -> Result<(), Error> {
-        crate::parallel::on_busy_pool(|| {
+        rayon::scope(|_| {
             while self.time() < t - 0.5 * self.params.time_step {
                 self.step_in_pool()?;
                 if interrupted() {

@@ -176,9 +176,8 @@ impl<const D: usize> Simulation<D> {
     /// Advances one time step `Δt`.
     pub fn step(&mut self) -> Result<&StepStats, Error> {
         // Run on a pool thread, so that the many short parallel loops of a step fork from inside
-        // the pool instead of each being injected from outside (which costs a thread hand-off),
-        // with the other threads kept awake.
-        crate::parallel::on_busy_pool(|| self.step_in_pool())?;
+        // the pool instead of each being injected from outside (which costs a thread hand-off).
+        rayon::scope(|_| self.step_in_pool())?;
         Ok(&self.last)
     }
 
