@@ -203,9 +203,7 @@ mod tests {
                 let d = pool.run(|| dot(&a, &a, &mut Vec::new()));
                 assert_eq!(d.to_bits(), plain.to_bits());
             }
-            // A panic inside stops the spinners too: the next run's work starts only once
-            // every other thread has started spinning for it, so it would hang on one left
-            // spinning.
+            // A panic inside reaches the caller, and the pool runs work afterwards.
             let caught = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
                 pool.run(|| panic!("inside"))
             }));
