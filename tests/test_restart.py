@@ -130,6 +130,29 @@ def test_restart_rejects_another_case(write_case, tmp_path):
     assert (out / "probes.csv").read_bytes() == before, "a rejected restart writes nothing"
 
 
+def test_restart_reads_the_checkpoints_of_format_1(write_case, tmp_path):
+    """Format 1 had no `solution` (the warm start, then the clamped pressure): such a checkpoint
+    still restores, and its run completes; in format 2 the key is required."""
+    path = write_case(STATIC_2D)
+    out = tmp_path / "run"
+    first = rsmps.run(rsmps.load_case(path, end=0.1), out, progress=False, threads=1)
+    ckpt = out / "checkpoint.h5"
+    with h5py.File(ckpt, "r") as f:
+        solution, pressure = f["core/solution"][()], f["core/pressure"][()]
+    assert (solution < 0).any() and not np.array_equal(solution, pressure)
+    with h5py.File(ckpt, "r+") as f:
+        del f["core/solution"]
+    with pytest.raises(rsmps.CaseError, match='missing key "solution"'):
+        rsmps.run(rsmps.load_case(path, end=0.15), out, progress=False, restart=True, threads=1)
+    with h5py.File(ckpt, "r+") as f:
+        del f["core/format"]
+        f["core/format"] = 1
+    result = rsmps.run(
+        rsmps.load_case(path, end=0.15), out, progress=False, restart=True, threads=1
+    )
+    assert result.status == "completed" and result.steps > first.steps
+
+
 LONG_2D = CASE_2D.replace("end = 0.5", "end = 1.5") + "\n[output]\ncheckpoint_interval = 0.1\n"
 """About 3000 steps: long enough to be stopped mid-run."""
 

@@ -6,8 +6,8 @@ Layout:
   motion handed to the core, so that a motion table whose file changed is noticed); dataset
   `case`: the resolved case as JSON text, as in results.h5.
 - `/core/<key>`: `Simulation.checkpoint()` (docs/core-api.md), one dataset per key: positions,
-  velocities, pressures (the warm start of the next solve), storage order, step counter, probe
-  clock and pending samples, totals.
+  velocities, pressures, the last solution of the pressure equation (the warm start of the next
+  solve), storage order, step counter, probe clock and pending samples, totals.
 - `/results` attributes: `ResultsWriter.position()` (rows of the probe and /run datasets and the
   bytes of probes.csv written up to the checkpoint, steps, wall time); `/snapshots` attributes:
   `SnapshotWriter.position()` (snapshots written, next due time). The run loop drains the

@@ -297,10 +297,13 @@ fn array2<'py, const D: usize>(py: Python<'py>, v: &[Vector<D>]) -> Bound<'py, P
         .into_pyarray(py)
 }
 
-/// Version of the `Simulation.checkpoint()` dict layout.
-const CHECKPOINT_FORMAT: u32 = 1;
+/// Version of the `Simulation.checkpoint()` dict layout. Format 2 added `solution` (the PCG's
+/// warm start); `restore` still reads format 1, whose pressure then starts the first solve, as
+/// it did in format 1.
+const CHECKPOINT_FORMAT: u32 = 2;
 
-/// The keys of the `Simulation.checkpoint()` dict (docs/core-api.md), all required by `restore`.
+/// The keys of the `Simulation.checkpoint()` dict (docs/core-api.md), all required by `restore`
+/// (but `solution` in format 1).
 const STATE_KEYS: &[&str] = &[
     "format",
     "dimension",
@@ -310,6 +313,7 @@ const STATE_KEYS: &[&str] = &[
     "positions",
     "velocities",
     "pressure",
+    "solution",
     "number_density",
     "free_surface",
     "probe_interval",
@@ -350,6 +354,7 @@ fn state_to_dict<'py, const D: usize>(
     d.set_item("positions", array2::<D>(py, &s.positions))?;
     d.set_item("velocities", array2::<D>(py, &s.velocities))?;
     d.set_item("pressure", s.pressure.into_pyarray(py))?;
+    d.set_item("solution", s.solution.into_pyarray(py))?;
     d.set_item("number_density", s.number_density.into_pyarray(py))?;
     d.set_item("free_surface", s.surface.into_pyarray(py))?;
     d.set_item("probe_interval", s.probe_interval)?;
@@ -425,9 +430,9 @@ fn state_from_dict<const D: usize>(d: &Bound<'_, PyDict>) -> PyResult<State<D>> 
         }};
     }
     let format = scalar!("format", u32);
-    if format != CHECKPOINT_FORMAT {
+    if format != CHECKPOINT_FORMAT && format != 1 {
         return Err(err(format!(
-            "format {format} is not {CHECKPOINT_FORMAT}, the one this rsmps reads"
+            "format {format} is not {CHECKPOINT_FORMAT} or 1, those this rsmps reads"
         )));
     }
     let dimension = scalar!("dimension", usize);
@@ -476,13 +481,20 @@ fn state_from_dict<const D: usize>(d: &Bound<'_, PyDict>) -> PyResult<State<D>> 
         .into_iter()
         .map(|r| r.to_vec())
         .collect::<Vec<_>>();
+    let pressure = array1!("pressure", f64);
+    let solution = if format == 1 {
+        pressure.clone()
+    } else {
+        array1!("solution", f64)
+    };
     Ok(State {
         time_step: scalar!("time_step", f64),
         step_count: scalar!("step_count", u64),
         order: array1!("order", u32),
         positions,
         velocities,
-        pressure: array1!("pressure", f64),
+        pressure,
+        solution,
         number_density: array1!("number_density", f64),
         surface: array1!("free_surface", bool),
         probe_interval: scalar!("probe_interval", f64),

@@ -5,7 +5,8 @@
 //!
 //! What a step reads from the steps before it, and so what a `State` holds:
 //! - positions and velocities;
-//! - the pressure, the warm start of the PCG and `p^n` of the enclosed-body term;
+//! - the pressure (`p^n` of the enclosed-body term) and the pressure equation's last solution,
+//!   unclamped (the warm start of the PCG);
 //! - the storage order (particles are re-sorted by cell every [`REORDER_INTERVAL`] steps, and
 //!   every neighbour loop and reduction runs in storage order);
 //! - the step counter, which gives the time (`t = n Δt`), the motion (a pure function of `t`)
@@ -43,6 +44,9 @@ pub struct State<const D: usize> {
     pub velocities: Vec<Vector<D>>,
     /// Pa.
     pub pressure: Vec<f64>,
+    /// Pa, the pressure equation's last solution, unclamped (0 where the particle was not an
+    /// unknown): the warm start.
+    pub solution: Vec<f64>,
     pub number_density: Vec<f64>,
     pub surface: Vec<bool>,
     /// s between probe samples (0: every step).
@@ -72,6 +76,7 @@ impl<const D: usize> Simulation<D> {
             positions: self.positions.clone(),
             velocities: self.velocities.clone(),
             pressure: self.pressure.clone(),
+            solution: self.solution.clone(),
             number_density: self.number_density.clone(),
             surface: self.surface.clone(),
             probe_interval: self.probes.interval,
@@ -104,6 +109,7 @@ impl<const D: usize> Simulation<D> {
             ("positions", state.positions.len()),
             ("velocities", state.velocities.len()),
             ("pressure", state.pressure.len()),
+            ("solution", state.solution.len()),
             ("number_density", state.number_density.len()),
             ("free_surface", state.surface.len()),
         ];
@@ -143,6 +149,7 @@ impl<const D: usize> Simulation<D> {
             x.iter()
                 .chain(u.iter())
                 .chain([state.pressure[i], state.number_density[i]].iter())
+                .chain([state.solution[i]].iter())
                 .any(|v| !v.is_finite())
         }) {
             return bad(format!(
@@ -197,6 +204,7 @@ impl<const D: usize> Simulation<D> {
         self.positions = state.positions;
         self.velocities = state.velocities;
         self.pressure = state.pressure;
+        self.solution = state.solution;
         self.number_density = state.number_density;
         self.surface = state.surface;
         self.step_count = state.step_count;

@@ -79,9 +79,10 @@ impl<const D: usize> PressureSystem<D> {
     /// `divergence` (the velocity divergence of u*, 1/s, and `bound` the neighbours carrying a
     /// pressure within the Laplacian radius, of them those after the particle and those within
     /// the kept radius, both from
-    /// [`crate::operators::number_density_and_divergence`]) and `previous` (pressure, Pa) are per
-    /// particle; the domain and `l0` define the lattice cells (particles of the initial lattice
-    /// sit at cell centres).
+    /// [`crate::operators::number_density_and_divergence`]), `previous` (pressure, Pa, `p^n` of
+    /// the enclosed-body term) and `warm` (Pa, the PCG's initial guess) are per particle; the
+    /// domain and `l0` define the lattice cells (particles of the initial lattice sit at cell
+    /// centres).
     #[allow(clippy::too_many_arguments)]
     pub fn assemble(
         &mut self,
@@ -91,6 +92,7 @@ impl<const D: usize> PressureSystem<D> {
         number_density: &[f64],
         divergence: &[f64],
         previous: &[f64],
+        warm: &[f64],
         k: PpeCoefficients,
         domain: (Vector<D>, Vector<D>),
         l0: f64,
@@ -177,7 +179,7 @@ impl<const D: usize> PressureSystem<D> {
                 *grounded = s.grounded;
                 let source = src_div * divergence[i] - src_n * (number_density[i] - k.n0) / k.n0;
                 *rhs = -source;
-                *x = previous[i];
+                *x = warm[i];
                 let xi = p.positions[i];
                 for d in 0..D {
                     let n = cells[d].round().max(1.0);

@@ -41,6 +41,9 @@ pub struct Simulation<const D: usize> {
     pub(crate) velocities: Vec<Vector<D>>,
     pub(crate) kind: Vec<Kind>,
     pub(crate) pressure: Vec<f64>,
+    /// The pressure equation's last solution at each particle, Pa, unclamped (0 where the
+    /// particle was not an unknown): the next solve's warm start (see `step`).
+    pub(crate) solution: Vec<f64>,
     pub(crate) number_density: Vec<f64>,
     /// Velocity divergence of u* at fluid and wall particles, 1/s (the PPE's source), step
     /// scratch.
@@ -218,6 +221,7 @@ impl<const D: usize> Simulation<D> {
             velocities,
             kind,
             pressure: vec![0.0; n],
+            solution: vec![0.0; n],
             number_density: vec![0.0; n],
             divergence: vec![0.0; n],
             pressure_neighbors: vec![[0; 3]; n],
@@ -329,6 +333,7 @@ impl<const D: usize> Simulation<D> {
         permute(&mut self.velocities, perm, done);
         permute(&mut self.kind, perm, done);
         permute(&mut self.pressure, perm, done);
+        permute(&mut self.solution, perm, done);
         permute(&mut self.number_density, perm, done);
         permute(&mut self.surface, perm, done);
         permute(&mut self.order, perm, done);

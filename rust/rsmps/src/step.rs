@@ -306,6 +306,7 @@ impl<const D: usize> Simulation<D> {
             &self.number_density,
             &self.divergence,
             &self.pressure,
+            &self.solution,
             k,
             (self.domain_min, self.domain_max),
             l0,
@@ -332,6 +333,16 @@ impl<const D: usize> Simulation<D> {
                 x[r as usize]
             }
         };
+        // The next solve's warm start: the solution itself, not the pressure clamped from it.
+        // Against the clamped pressure (which cuts the negative pressures near the surface off),
+        // the seed's sway case at l0 = 20 mm over 3 s takes 11.67 PCG iterations per step
+        // instead of 13.02 (12.18 instead of 13.10 after the first second); the linear
+        // extrapolation of the last two solutions, best at rest, took 12.01 (12.72): it
+        // extrapolates the pressure's step-to-step noise in a developed flow.
+        self.solution
+            .par_iter_mut()
+            .zip(row_of.par_iter())
+            .for_each(|(s, &r)| *s = if r == u32::MAX { 0.0 } else { x[r as usize] });
         let wall_of = &self.wall_of;
         self.pressure.par_iter_mut().enumerate().for_each(|(i, p)| {
             *p = match wall_of[i] {

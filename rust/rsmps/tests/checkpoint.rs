@@ -172,6 +172,12 @@ fn a_checkpoint_of_another_simulation_is_rejected() {
     s.pressure.pop();
     assert!(rejected(s).contains("pressure has"));
     let mut s = state.clone();
+    s.solution.pop();
+    assert!(rejected(s).contains("solution has"));
+    let mut s = state.clone();
+    s.solution[3] = f64::INFINITY;
+    assert!(rejected(s).contains("non-finite"));
+    let mut s = state.clone();
     s.probe_values.push(1.0);
     assert!(rejected(s).contains("probe"));
     // Move every wall particle: not the same tank.
