@@ -299,7 +299,7 @@ fn array2<'py, const D: usize>(py: Python<'py>, v: &[Vector<D>]) -> Bound<'py, P
 
 /// Version of the `Simulation.checkpoint()` dict layout. Format 2 added `solution` (the PCG's
 /// warm start); `restore` still reads format 1, whose pressure then starts the first solve, as
-/// it did in format 1.
+/// it did before.
 const CHECKPOINT_FORMAT: u32 = 2;
 
 /// The keys of the `Simulation.checkpoint()` dict (docs/core-api.md), all required by `restore`

@@ -148,8 +148,14 @@ impl<const D: usize> Simulation<D> {
             let (x, u) = (&state.positions[i], &state.velocities[i]);
             x.iter()
                 .chain(u.iter())
-                .chain([state.pressure[i], state.number_density[i]].iter())
-                .chain([state.solution[i]].iter())
+                .chain(
+                    [
+                        state.pressure[i],
+                        state.solution[i],
+                        state.number_density[i],
+                    ]
+                    .iter(),
+                )
                 .any(|v| !v.is_finite())
         }) {
             return bad(format!(
