@@ -321,34 +321,26 @@ impl<const D: usize> Simulation<D> {
 
         // 6. Pressure of every particle (clamped; a dummy carries its wall particle's), then
         //    the correction u = u* − (Δt/ρ)∇p, r = r* + Δt (u − u*).
-        let clamp = prm.clamp_negative_pressure;
+        // The solution at every particle (0 off the unknowns), kept as the next solve's warm
+        // start: the solution itself, not the pressure clamped from it. Against the clamped
+        // pressure (which cuts the negative pressures near the surface off), the seed's sway
+        // case at l0 = 20 mm over 3 s takes 11.67 PCG iterations per step instead of 13.02
+        // (12.18 instead of 13.10 after the first second); the linear extrapolation of the last
+        // two solutions, best at rest, took 12.01 (12.72): it extrapolates the pressure's
+        // step-to-step noise in a developed flow.
         let (row_of, x) = (&self.system.row_of, &self.system.x);
-        let solved = |i: usize| {
-            let r = row_of[i];
-            if r == u32::MAX {
-                0.0
-            } else if clamp {
-                x[r as usize].max(0.0)
-            } else {
-                x[r as usize]
-            }
-        };
-        // The next solve's warm start: the solution itself, not the pressure clamped from it.
-        // Against the clamped pressure (which cuts the negative pressures near the surface off),
-        // the seed's sway case at l0 = 20 mm over 3 s takes 11.67 PCG iterations per step
-        // instead of 13.02 (12.18 instead of 13.10 after the first second); the linear
-        // extrapolation of the last two solutions, best at rest, took 12.01 (12.72): it
-        // extrapolates the pressure's step-to-step noise in a developed flow.
         self.solution
             .par_iter_mut()
             .zip(row_of.par_iter())
             .for_each(|(s, &r)| *s = if r == u32::MAX { 0.0 } else { x[r as usize] });
-        let wall_of = &self.wall_of;
+        let clamp = prm.clamp_negative_pressure;
+        let (solution, wall_of) = (&self.solution, &self.wall_of);
         self.pressure.par_iter_mut().enumerate().for_each(|(i, p)| {
-            *p = match wall_of[i] {
-                u32::MAX => solved(i),
-                w => solved(w as usize),
+            let s = match wall_of[i] {
+                u32::MAX => solution[i],
+                w => solution[w as usize],
             };
+            *p = if clamp { s.max(0.0) } else { s };
         });
         operators::gradient(
             Particles {
