@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 from conftest import CASE_2D, CASE_3D, CASES, case_id, load_shipped
 from rsmps import CaseError, RsmpsError
-from rsmps.case import HARMONIC, SCHEMA, load_case, schema_rows
+from rsmps.case import load_case
+from rsmps.case_schema import HARMONIC, SCHEMA, schema_rows
 from rsmps.geometry import build_tank, count_particles
 
 

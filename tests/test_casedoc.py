@@ -6,7 +6,15 @@ import re
 
 from conftest import ROOT
 from rsmps import casedoc
-from rsmps.case_schema import ABSENT, ARRAY_SECTIONS, DERIVED, HARMONIC, REQUIRED, SCHEMA, _fmt
+from rsmps.case_schema import (
+    ABSENT,
+    ARRAY_SECTIONS,
+    DERIVED,
+    HARMONIC,
+    REQUIRED,
+    SCHEMA,
+    toml_value,
+)
 
 DOC = ROOT / "docs" / "case-file.md"
 ROW = re.compile(
@@ -31,7 +39,7 @@ def _rows(text: str) -> dict[str, dict[str, str]]:
 
 def _expected_default(default: object) -> str:
     marks = {id(REQUIRED): "*required*", id(DERIVED): "*derived*", id(ABSENT): "*absent*"}
-    return marks.get(id(default), f"`{_fmt(default)}`")
+    return marks.get(id(default), f"`{toml_value(default)}`")
 
 
 def test_every_key_is_documented_with_type_unit_and_default():

@@ -28,7 +28,8 @@ hypothesis = pytest.importorskip(
 from hypothesis import HealthCheck, event, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 from rsmps import cli  # noqa: E402
-from rsmps.case import DOFS, HARMONIC, SCHEMA, load_case  # noqa: E402
+from rsmps.case import load_case  # noqa: E402
+from rsmps.case_schema import DOFS, HARMONIC, SCHEMA  # noqa: E402
 from rsmps.errors import CaseError  # noqa: E402
 
 MAX_PARTICLES = 4000

@@ -106,7 +106,7 @@ def test_rsmps_data_prefix_is_expanded_from_the_environment(tmp_path, write_case
 
 
 def test_rsmps_data_defaults_to_the_shared_data_beside_the_repo(monkeypatch):
-    from rsmps.case import DEFAULT_DATA_DIR
+    from rsmps.case_schema import DEFAULT_DATA_DIR
 
     assert DEFAULT_DATA_DIR == Path(__file__).resolve().parents[1].parent / "shared" / "data"
 

@@ -24,7 +24,7 @@ pytest.importorskip("rsmps._rsmps")
 T_MIN, T_MAX, DELAY_MAX = 0.5, 2.6, 0.4
 
 
-def front_history(case: rsmps.case.Case) -> tuple[np.ndarray, np.ndarray, float]:
+def front_history(case: rsmps.Case) -> tuple[np.ndarray, np.ndarray, float]:
     """(T, Z) of the surge front: T = t sqrt(2g/a), Z = distance from the back wall / a. The front
     is the foremost fluid particle plus half a spacing (the edge of the volume it stands for)."""
     parts = build_tank(case)

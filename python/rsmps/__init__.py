@@ -10,7 +10,8 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 from rsmps._version import __version__
-from rsmps.case import Case, load_case
+from rsmps.case import load_case
+from rsmps.case_model import Case
 from rsmps.errors import CaseError, RsmpsError, SolverError
 from rsmps.run import Result, run
 

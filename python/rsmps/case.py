@@ -1,15 +1,10 @@
-"""Case files: `load_case`, and the names of the modules behind it.
+"""Case files: `load_case` reads one, applies the overrides and returns the resolved `Case`.
 
-The case-file code is split by concept: `case_schema` (every key with its type, unit, default
-and range; the limits such as `MAX_MEMORY_BYTES`), `case_model` (the resolved, immutable `Case`
-and its parts), `case_validation` (raw TOML -> `Case`, or the first `CaseError`) and
-`motion_table` (reading a motion CSV). This module loads a file, applies the overrides and
-re-exports the public names, so `from rsmps.case import Case, SCHEMA, load_case` keeps working.
-
-A case file is TOML with the sections of `SCHEMA` (SPEC §6). Every key has a type, a unit, a
-default and a range; an unknown key, a wrong type or a value out of range is a `CaseError`
-naming the file, the dotted key and the value, raised before any heavy work. Coordinates are in
-the tank frame: origin at the centre of the tank bottom, 3D (x, y, z) with z up, 2D (x, z).
+A case file is TOML with the sections of `rsmps.case_schema.SCHEMA` (docs/case-file.md). Every
+key has a type, a unit, a default and a range; an unknown key, a wrong type or a value out of
+range is a `CaseError` naming the file, the dotted key and the value, raised before any heavy
+work. Coordinates are in the tank frame: origin at the centre of the tank bottom, 3D (x, y, z)
+with z up, 2D (x, z).
 
 `load_case(path, spacing=0.01, end=1.0)` overrides keys by their (unique) short name;
 `load_case(path, set={"time.end": 1.0})` overrides by dotted name. Overrides are validated
@@ -25,98 +20,10 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from rsmps.case_model import (
-    Block,
-    Case,
-    Fluid,
-    Harmonic,
-    Motion,
-    MotionTable,
-    Output,
-    Probe,
-    Solver,
-    Tank,
-    Time,
-)
-from rsmps.case_schema import (
-    ABSENT,
-    ARRAY_SECTIONS,
-    BYTES_PER_PARTICLE,
-    DATA_ENV,
-    DEFAULT_DATA_DIR,
-    DERIVED,
-    DOFS,
-    DOFS_2D,
-    ELEVATION_RADIUS,
-    HARMONIC,
-    MAX_STEPS,
-    MIN_FLUID_PARTICLES,
-    NON_NEGATIVE,
-    POSITIVE,
-    PROBE_KEYS,
-    PROBE_UNITS,
-    PROBE_WALL_TOLERANCE,
-    RE_RANGE,
-    REQUIRED,
-    ROTATIONS,
-    SCHEMA,
-    TABLE_COLUMNS,
-    TABLE_COLUMNS_2D,
-    UNIT_INTERVAL,
-    WALLS,
-    Key,
-    Range,
-    _short,
-    probe_units,
-    schema_rows,
-)
+from rsmps.case_model import Case
+from rsmps.case_schema import ARRAY_SECTIONS, HARMONIC, SCHEMA, TABLE_COLUMNS, short_value
 from rsmps.case_validation import Validator
 from rsmps.errors import CaseError
-
-__all__ = [
-    "ABSENT",
-    "ARRAY_SECTIONS",
-    "BYTES_PER_PARTICLE",
-    "DATA_ENV",
-    "DEFAULT_DATA_DIR",
-    "DERIVED",
-    "DOFS",
-    "DOFS_2D",
-    "ELEVATION_RADIUS",
-    "HARMONIC",
-    "MAX_STEPS",
-    "MIN_FLUID_PARTICLES",
-    "NON_NEGATIVE",
-    "POSITIVE",
-    "PROBE_KEYS",
-    "PROBE_UNITS",
-    "PROBE_WALL_TOLERANCE",
-    "RE_RANGE",
-    "REQUIRED",
-    "ROTATIONS",
-    "SCHEMA",
-    "SHORT_NAMES",
-    "TABLE_COLUMNS",
-    "TABLE_COLUMNS_2D",
-    "UNIT_INTERVAL",
-    "WALLS",
-    "Block",
-    "Case",
-    "Fluid",
-    "Harmonic",
-    "Key",
-    "Motion",
-    "MotionTable",
-    "Output",
-    "Probe",
-    "Range",
-    "Solver",
-    "Tank",
-    "Time",
-    "load_case",
-    "probe_units",
-    "schema_rows",
-]
 
 
 def _short_names() -> dict[str, str]:
@@ -188,7 +95,7 @@ def _override_path(label: str, key: str, value: Any) -> list[str | int]:
     """The path into the raw TOML dict of the dotted `key`; CaseError naming it if unknown."""
 
     def unknown(problem: str) -> CaseError:
-        return CaseError(f"{label}: cannot override {key!r} (= {_short(value)}): {problem}")
+        return CaseError(f"{label}: cannot override {key!r} (= {short_value(value)}): {problem}")
 
     head, *rest = key.split(".")
     m = _INDEXED.fullmatch(head)
@@ -237,5 +144,7 @@ def _apply_override(label: str, raw: dict[str, Any], path: list[str | int], valu
             default: Any = [] if i == 0 and isinstance(path[1], int) else {}
             node = node.setdefault(part, default)
         if isinstance(path[i + 1], str) and not isinstance(node, dict):
-            raise CaseError(f"{label}: {where} = {_short(node)}: expected a table to override in")
+            raise CaseError(
+                f"{label}: {where} = {short_value(node)}: expected a table to override in"
+            )
     node[path[-1]] = value

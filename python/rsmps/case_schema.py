@@ -337,7 +337,6 @@ MAX_MEMORY_BYTES = _machine_memory()
 is built: the machine's physical memory."""
 MAX_STEPS = 10**9
 """More time steps than this (time.end / time.step) is an error, not a run."""
-_NAME_RE = re.compile(r"[A-Za-z0-9_.\-]+")
 
 
 def schema_rows() -> list[tuple[str, str, str, str, str]]:
@@ -351,10 +350,10 @@ def schema_rows() -> list[tuple[str, str, str, str, str]]:
                 meaning += f"; {key.range}"
             if key.choices is not None:
                 meaning += "; one of " + ", ".join(key.choices)
-            rows.append((f"{prefix}.{name}", key.type, key.unit, _fmt(key.default), meaning))
+            rows.append((f"{prefix}.{name}", key.type, key.unit, toml_value(key.default), meaning))
     for name, key in HARMONIC.items():
         meaning = key.doc + (f"; {key.range}" if key.range is not None else "")
-        rows.append((f"motion.<dof>.{name}", key.type, key.unit, _fmt(key.default), meaning))
+        rows.append((f"motion.<dof>.{name}", key.type, key.unit, toml_value(key.default), meaning))
     return rows
 
 
@@ -365,26 +364,31 @@ def probe_units(kind: str, dimension: int) -> str:
     return PROBE_UNITS[kind]
 
 
-def _box(lo: list[float] | tuple[float, ...], hi: list[float] | tuple[float, ...]) -> str:
+def box_text(lo: list[float] | tuple[float, ...], hi: list[float] | tuple[float, ...]) -> str:
+    """A box [lo, hi] in metres, for messages: [-0.1, 0.1] x [0, 0.15] m."""
     return " x ".join(f"[{a:g}, {b:g}]" for a, b in zip(lo, hi, strict=True)) + " m"
 
 
-def _fmt(value: Any) -> str:
+def toml_value(value: Any) -> str:
     """A value as it is written in TOML, for messages."""
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, str):
         return json.dumps(value)
     if isinstance(value, list | tuple):
-        return "[" + ", ".join(_fmt(v) for v in value) + "]"
+        return "[" + ", ".join(toml_value(v) for v in value) + "]"
     if isinstance(value, dict):
-        return "{ " + ", ".join(f"{_key(str(k))} = {_fmt(v)}" for k, v in value.items()) + " }"
+        return (
+            "{ "
+            + ", ".join(f"{toml_key(str(k))} = {toml_value(v)}" for k, v in value.items())
+            + " }"
+        )
     if isinstance(value, float):
         return repr(value)
     return str(value)
 
 
-def _key(name: str) -> str:
+def toml_key(name: str) -> str:
     """A key as it can be written in TOML: bare when it can be, else quoted (one line)."""
     return name if _BARE_KEY.fullmatch(name) else json.dumps(name)
 
@@ -392,7 +396,7 @@ def _key(name: str) -> str:
 _BARE_KEY = re.compile(r"[A-Za-z0-9_\-]+")
 
 
-def _short(value: Any, limit: int = 60) -> str:
-    """`_fmt(value)`, cut to about `limit` characters for messages."""
-    text = _fmt(value)
+def short_value(value: Any, limit: int = 60) -> str:
+    """`toml_value(value)`, cut to about `limit` characters for messages."""
+    text = toml_value(value)
     return text if len(text) <= limit else text[: limit - 4] + " ..."

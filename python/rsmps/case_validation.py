@@ -8,6 +8,7 @@ any lattice array is built).
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -26,7 +27,6 @@ from rsmps.case_model import (
     Time,
 )
 from rsmps.case_schema import (
-    _NAME_RE,
     ABSENT,
     BYTES_PER_PARTICLE,
     DERIVED,
@@ -44,13 +44,16 @@ from rsmps.case_schema import (
     WALLS,
     Key,
     Range,
-    _box,
-    _fmt,
-    _key,
-    _short,
+    box_text,
+    short_value,
+    toml_key,
+    toml_value,
 )
 from rsmps.errors import CaseError
 from rsmps.motion_table import read_motion_table
+
+_NAME_RE = re.compile(r"[A-Za-z0-9_.\-]+")
+"""A probe's name: letters, digits, '_', '-' and '.'."""
 
 
 class Validator:
@@ -70,13 +73,13 @@ class Validator:
             for k in self.overridden
         )
         origin = " (from override)" if any(related) else ""
-        return CaseError(f"{self.label}: {key} = {_fmt(value)}{origin}: {problem}")
+        return CaseError(f"{self.label}: {key} = {toml_value(value)}{origin}: {problem}")
 
     def check_keys(self, where: str, table: dict[str, Any], allowed: Mapping[str, Any]) -> None:
         for name, value in table.items():
             if name not in allowed:
                 raise CaseError(
-                    f"{self.label}: unknown key {where}.{_key(name)} = {_short(value)}; "
+                    f"{self.label}: unknown key {where}.{toml_key(name)} = {short_value(value)}; "
                     f"allowed keys in {where}: " + ", ".join(allowed)
                 )
 
@@ -121,7 +124,9 @@ class Validator:
             if not isinstance(value, str):
                 raise self.fail(key, value, "expected a string")
             if spec.choices is not None and value not in spec.choices:
-                raise self.fail(key, value, "expected one of " + ", ".join(map(_fmt, spec.choices)))
+                raise self.fail(
+                    key, value, "expected one of " + ", ".join(map(toml_value, spec.choices))
+                )
             return value
         if spec.type == "vector":
             return self.vector(key, value, spec.range)
@@ -155,7 +160,9 @@ class Validator:
         if not isinstance(table, dict):
             raise self.fail(name, table, f"expected a table [{name}]")
         self.check_keys(name, table, SCHEMA[name])
-        return {k: self.value(f"{name}.{_key(k)}", SCHEMA[name][k], v) for k, v in table.items()}
+        return {
+            k: self.value(f"{name}.{toml_key(k)}", SCHEMA[name][k], v) for k, v in table.items()
+        }
 
     def filled(self, where: str, section: str, values: dict[str, Any]) -> dict[str, Any]:
         """`values` with the plain defaults added; REQUIRED keys must be present."""
@@ -176,7 +183,7 @@ class Validator:
         for name, value in raw.items():
             if name not in SCHEMA:
                 raise CaseError(
-                    f"{self.label}: unknown section [{_key(name)}] = {_short(value)}; "
+                    f"{self.label}: unknown section [{toml_key(name)}] = {short_value(value)}; "
                     "allowed sections: " + ", ".join(SCHEMA)
                 )
         head_raw = raw.get("case", {})
@@ -194,12 +201,14 @@ class Validator:
         )["spacing"]
         time = Time(**self.filled("time", "time", self.section("time", raw.get("time", {}))))
         if time.step > time.end:
-            raise self.fail("time.step", time.step, f"must not exceed time.end = {_fmt(time.end)}")
+            raise self.fail(
+                "time.step", time.step, f"must not exceed time.end = {toml_value(time.end)}"
+            )
         if time.end / time.step > MAX_STEPS:
             raise self.fail(
                 "time.step",
                 time.step,
-                f"gives {time.end / time.step:.3g} steps to time.end = {_fmt(time.end)} s, "
+                f"gives {time.end / time.step:.3g} steps to time.end = {toml_value(time.end)} s, "
                 f"more than {MAX_STEPS:.0e}",
             )
         solver = Solver(
@@ -209,7 +218,7 @@ class Validator:
             raise self.fail(
                 "solver.surface_n_low",
                 solver.surface_n_low,
-                f"must be below solver.surface_n_high = {_fmt(solver.surface_n_high)}",
+                f"must be below solver.surface_n_high = {toml_value(solver.surface_n_high)}",
             )
         fluid = self.fluid(raw.get("fluid", {}), tank)
         output = self.filled("output", "output", self.section("output", raw.get("output", {})))
@@ -254,7 +263,7 @@ class Validator:
         height = tank.size[-1]
         if depth is not None and depth > height + 1e-9:
             raise self.fail(
-                "fluid.depth", depth, f"fluid outside the tank (height {_fmt(height)} m)"
+                "fluid.depth", depth, f"fluid outside the tank (height {toml_value(height)} m)"
             )
         lo = [-s / 2 for s in tank.size[:-1]] + [0.0]
         hi = [s / 2 for s in tank.size[:-1]] + [height]
@@ -264,7 +273,7 @@ class Validator:
                     raise self.fail(
                         f"fluid.blocks[{i}]",
                         {"min": list(block.min), "max": list(block.max)},
-                        f"fluid outside the tank {_box(lo, hi)}",
+                        f"fluid outside the tank {box_text(lo, hi)}",
                     )
         return Fluid(
             depth=depth,
@@ -284,7 +293,7 @@ class Validator:
                 raise self.fail(where, table, "expected a table [[obstacles]]")
             self.check_keys(where, table, SCHEMA["obstacles"])
             values = {
-                k: self.value(f"{where}.{_key(k)}", SCHEMA["obstacles"][k], v)
+                k: self.value(f"{where}.{toml_key(k)}", SCHEMA["obstacles"][k], v)
                 for k, v in table.items()
             }
             values = self.filled(where, "obstacles", values)
@@ -294,15 +303,15 @@ class Validator:
             for a in range(self.dim):
                 if values["min"][a] < lo[a] - 1e-9 or values["max"][a] > hi[a] + 1e-9:
                     raise self.fail(
-                        where, box, f"the obstacle overlaps the tank walls {_box(lo, hi)}"
+                        where, box, f"the obstacle overlaps the tank walls {box_text(lo, hi)}"
                     )
             node_lo, node_hi = lattice.snap_box(values["min"], values["max"])
             if any(b - a < 1 for a, b in zip(node_lo, node_hi, strict=True)):
                 raise self.fail(
                     where,
                     box,
-                    f"thinner than one particles.spacing = {_fmt(lattice.spacing)} m on an axis "
-                    "(its faces snap to the nearest lattice nodes)",
+                    f"thinner than one particles.spacing = {toml_value(lattice.spacing)} m on an "
+                    "axis (its faces snap to the nearest lattice nodes)",
                 )
             out.append(Block(values["min"], values["max"]))
         return tuple(out)
@@ -345,7 +354,9 @@ class Validator:
                 where, value, f"expected an inline table {{ amplitude ({unit}), omega | period }}"
             )
         self.check_keys(where, value, HARMONIC)
-        v = {k: self.number(f"{where}.{_key(k)}", x, HARMONIC[k].range) for k, x in value.items()}
+        v = {
+            k: self.number(f"{where}.{toml_key(k)}", x, HARMONIC[k].range) for k, x in value.items()
+        }
         if "amplitude" not in v:
             raise CaseError(f"{self.label}: {where}.amplitude is required ({unit})")
         if ("omega" in v) == ("period" in v):
@@ -381,7 +392,7 @@ class Validator:
             for k in table:
                 if k not in allowed:
                     raise CaseError(
-                        f"{self.label}: {where}.{_key(k)} is not a key of a {kind} probe; "
+                        f"{self.label}: {where}.{toml_key(k)} is not a key of a {kind} probe; "
                         "its keys: " + ", ".join(allowed)
                     )
             spec = SCHEMA["probes"]
@@ -448,7 +459,7 @@ class Validator:
                 list(position),
                 f"probe {name!r} is not on a tank wall{on} (within {tol:.3g} m = "
                 f"{PROBE_WALL_TOLERANCE} particles.spacing of a wall inside "
-                f"{_box(lattice.inner_min, lattice.inner_max)})",
+                f"{box_text(lattice.inner_min, lattice.inner_max)})",
             )
         for k, (node_lo, node_hi) in enumerate(boxes):
             # Inside the box by more than `tol`, or on a tank wall the box covers.
@@ -463,7 +474,7 @@ class Validator:
                 raise self.fail(
                     f"{where}.position",
                     list(position),
-                    f"probe {name!r} is inside obstacles[{k}] (snapped to {_box(lo, hi)})",
+                    f"probe {name!r} is inside obstacles[{k}] (snapped to {box_text(lo, hi)})",
                 )
         inward = walls[0][1]
         if "normal" in table:
@@ -497,7 +508,7 @@ class Validator:
             raise self.fail(
                 f"{where}.position",
                 list(position),
-                f"wave gauge {name!r} is not inside the tank {_box(lo, hi)}",
+                f"wave gauge {name!r} is not inside the tank {box_text(lo, hi)}",
             )
         for k, (node_lo, node_hi) in enumerate(boxes):
             a, b = lattice.box_coords(node_lo, node_hi)

@@ -23,7 +23,7 @@ from rsmps.case_schema import (
     REQUIRED,
     SCHEMA,
     Key,
-    _fmt,
+    toml_value,
 )
 
 TYPES = {
@@ -80,7 +80,7 @@ def _default(key: Key) -> str:
         return "*derived*"
     if key.default is ABSENT:
         return "*absent*"
-    return f"`{_fmt(key.default)}`"
+    return f"`{toml_value(key.default)}`"
 
 
 def _type(key: Key) -> str:

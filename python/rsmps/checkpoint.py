@@ -36,7 +36,7 @@ from rsmps.errors import CaseError, RsmpsError
 
 if TYPE_CHECKING:
     from rsmps._rsmps import Simulation
-    from rsmps.case import Case
+    from rsmps.case_model import Case
 
 FILE_NAME = "checkpoint.h5"
 FORMAT = 1

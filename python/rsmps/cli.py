@@ -22,7 +22,9 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from rsmps._version import __version__
-from rsmps.case import BYTES_PER_PARTICLE, Case, load_case
+from rsmps.case import load_case
+from rsmps.case_model import Case
+from rsmps.case_schema import BYTES_PER_PARTICLE
 from rsmps.errors import CaseError, RsmpsError, RunInterrupted
 from rsmps.geometry import build_tank, count_particles
 

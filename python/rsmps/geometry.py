@@ -35,7 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 if TYPE_CHECKING:
-    from rsmps.case import Case
+    from rsmps.case_model import Case
 
 FLUID, WALL, DUMMY = 0, 1, 2
 """Particle kinds, as the core expects them (docs/core-api.md)."""

@@ -19,8 +19,8 @@ from rsmps.case_schema import (
     DEFAULT_DATA_DIR,
     TABLE_COLUMNS,
     TABLE_COLUMNS_2D,
-    _fmt,
-    _key,
+    toml_key,
+    toml_value,
 )
 from rsmps.errors import CaseError
 
@@ -58,7 +58,7 @@ def read_motion_table(v: Validator, table: dict[str, Any], time: Time) -> Motion
         for name in given:
             if name not in names:
                 raise CaseError(
-                    f"{v.label}: unknown column motion.{key}.{_key(name)}; "
+                    f"{v.label}: unknown column motion.{key}.{toml_key(name)}; "
                     f"allowed in {v.dim}D: " + ", ".join(names)
                 )
     for name, column in table.get("table_columns", {}).items():
@@ -93,17 +93,18 @@ def read_motion_table(v: Validator, table: dict[str, Any], time: Time) -> Motion
             raise v.fail(
                 f"motion.table_columns.{name}",
                 column,
-                f"no such column in {path}; its columns: " + ", ".join(map(_key, header)),
+                f"no such column in {path}; its columns: " + ", ".join(map(toml_key, header)),
             )
     if "t" not in mapping:
         raise CaseError(
             f"{v.label}: {where}: no time column: name one t or map it with "
-            f'motion.table_columns = {{ t = "..." }}; its columns: ' + ", ".join(map(_key, header))
+            f'motion.table_columns = {{ t = "..." }}; its columns: '
+            + ", ".join(map(toml_key, header))
         )
     if len(mapping) < 2:
         raise CaseError(
             f"{v.label}: {where}: no motion column ({', '.join(names[1:])}) besides t; "
-            "its columns: " + ", ".join(map(_key, header))
+            "its columns: " + ", ".join(map(toml_key, header))
         )
     for name in scale:
         if name not in mapping:
@@ -145,7 +146,7 @@ def read_motion_table(v: Validator, table: dict[str, Any], time: Time) -> Motion
             "motion.table",
             file,
             f"the table covers t = {float(t[0])!r} to {float(t[-1])!r} s, the run needs [0, "
-            f"time.end = {_fmt(time.end)}] s",
+            f"time.end = {toml_value(time.end)}] s",
         )
     return MotionTable(
         file=file,

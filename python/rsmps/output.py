@@ -33,11 +33,11 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from rsmps._version import __version__
-from rsmps.case import probe_units
+from rsmps.case_schema import probe_units
 from rsmps.errors import RsmpsError
 
 if TYPE_CHECKING:
-    from rsmps.case import Case
+    from rsmps.case_model import Case
 
 PRESSURE_METHOD = (
     "p = sum W(r_j) p_j / sum W(r_j) over the fluid and wall particles j within `radius` of the "

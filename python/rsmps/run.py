@@ -22,7 +22,8 @@ import h5py
 import numpy as np
 from numpy.typing import NDArray
 
-from rsmps.case import Case, load_case
+from rsmps.case import load_case
+from rsmps.case_model import Case
 from rsmps.checkpoint import (
     Checkpoint,
     check_case,

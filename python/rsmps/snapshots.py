@@ -44,7 +44,7 @@ from rsmps.errors import RsmpsError
 from rsmps.geometry import FLUID, WALL
 
 if TYPE_CHECKING:
-    from rsmps.case import Case
+    from rsmps.case_model import Case
 
 FILE_NAME = "particles.vtkhdf"
 VERSION = (2, 0)

@@ -31,7 +31,8 @@ from pathlib import Path
 
 import h5py
 
-from rsmps.case import Case, load_case
+from rsmps.case import load_case
+from rsmps.case_model import Case
 from rsmps.checkpoint import check_case, read_checkpoint
 from rsmps.errors import CaseError, RsmpsError, SolverError
 from rsmps.findings import PHASE_CASES, SWAY_CASE, seed_findings
