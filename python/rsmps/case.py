@@ -21,9 +21,17 @@ from pathlib import Path
 from typing import Any
 
 from rsmps.case_model import Case
+from rsmps.case_placement import (
+    check_particle_count,
+    place_fluid,
+    place_obstacles,
+    place_probes,
+    tank_lattice,
+)
 from rsmps.case_schema import ARRAY_SECTIONS, HARMONIC, SCHEMA, TABLE_COLUMNS, short_value
 from rsmps.case_validation import Validator
 from rsmps.errors import CaseError
+from rsmps.motion_table import read_motion
 
 
 def _short_names() -> dict[str, str]:
@@ -76,7 +84,41 @@ def load_case(path: str | Path, *, set: Mapping[str, Any] | None = None, **overr
         where = _override_path(label, key, value)
         _apply_override(label, raw, where, value)
         overridden.append(_dotted(where))
-    return Validator(label, path_of_file, frozenset(overridden)).case(raw)
+    return _resolve(Validator(label, path_of_file, frozenset(overridden)), raw)
+
+
+def _resolve(v: Validator, raw: dict[str, Any]) -> Case:
+    """The raw TOML dict as a `Case`, or the `CaseError` of its first problem: the sections in
+    the order each needs the ones before it, the particle counts last."""
+    head = v.head(raw)
+    tank = v.tank(raw.get("tank", {}))
+    spacing = v.spacing(raw.get("particles", {}))
+    time = v.time(raw.get("time", {}))
+    solver = v.solver(raw.get("solver", {}))
+    fluid = place_fluid(v, raw.get("fluid", {}), tank)
+    output = v.output(raw.get("output", {}), time)
+    lattice = tank_lattice(v, tank, spacing, solver.re_number_density)
+    obstacles = place_obstacles(v, raw.get("obstacles", []), tank, lattice)
+    motion = read_motion(v, raw["motion"], time) if "motion" in raw else None
+    probes = place_probes(v, raw.get("probes", []), lattice, obstacles)
+    case = Case(
+        path=v.path,
+        name=head["name"],
+        dimension=v.dim,
+        description=head["description"],
+        source=head["source"],
+        tank=tank,
+        fluid=fluid,
+        spacing=spacing,
+        time=time,
+        solver=solver,
+        probes=probes,
+        output=output,
+        motion=motion,
+        obstacles=obstacles,
+    )
+    check_particle_count(v, case)
+    return case
 
 
 _INDEXED = re.compile(r"([a-z_]+)\[(\d+)\]")

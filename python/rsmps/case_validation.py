@@ -1,63 +1,44 @@
-"""Validation: the raw TOML dict of a case file becomes a `Case`, or a `CaseError` at the first
-problem naming the file, the dotted key and the value (SPEC §8), before any heavy work: types,
-ranges, probes on the walls and inside the tank, fluid inside the tank, and particle counts
-against `MIN_FLUID_PARTICLES` and the machine's memory (checked from the numbers alone before
-any lattice array is built).
+"""Validation by the schema: the raw TOML dict of a case file is checked key by key against
+`rsmps.case_schema` (unknown sections and keys, types, ranges, choices, required keys, the
+relations between keys of one section), and a `CaseError` names the file, the dotted key and
+the value at the first problem, before any heavy work. Where things are in the tank (fluid,
+obstacles, probes) is checked by `rsmps.case_placement`, the motion table by
+`rsmps.motion_table`; `rsmps.case.load_case` runs them in order.
 """
 
 from __future__ import annotations
 
 import math
 import re
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from rsmps import case_schema, geometry
-from rsmps.case_model import (
-    Block,
-    Case,
-    Fluid,
-    Harmonic,
-    Motion,
-    Output,
-    Probe,
-    Solver,
-    Tank,
-    Time,
-)
+from rsmps.case_model import Block, Harmonic, Output, Probe, Solver, Tank, Time
 from rsmps.case_schema import (
     ABSENT,
-    BYTES_PER_PARTICLE,
     DERIVED,
-    DOFS,
-    DOFS_2D,
-    ELEVATION_RADIUS,
     HARMONIC,
     MAX_STEPS,
-    MIN_FLUID_PARTICLES,
     PROBE_KEYS,
-    PROBE_WALL_TOLERANCE,
     REQUIRED,
     ROTATIONS,
     SCHEMA,
-    WALLS,
     Key,
     Range,
-    box_text,
     short_value,
     toml_key,
     toml_value,
 )
 from rsmps.errors import CaseError
-from rsmps.motion_table import read_motion_table
 
 _NAME_RE = re.compile(r"[A-Za-z0-9_.\-]+")
 """A probe's name: letters, digits, '_', '-' and '.'."""
 
 
 class Validator:
-    """Turns the raw TOML dict into a `Case`, raising a `CaseError` at the first problem."""
+    """The schema's checks of one case file's raw TOML, raising a `CaseError` at the first
+    problem; `dim` is the case's dimension once `head` has read it."""
 
     def __init__(self, label: str, path: Path, overridden: frozenset[str]) -> None:
         self.label = label
@@ -177,9 +158,10 @@ class Validator:
                 out[name] = spec.default
         return out
 
-    # -- the case ------------------------------------------------------------------------------
+    # -- the sections --------------------------------------------------------------------------
 
-    def case(self, raw: dict[str, Any]) -> Case:
+    def head(self, raw: dict[str, Any]) -> dict[str, Any]:
+        """Every section name known, `dim` from case.dimension, the [case] keys with defaults."""
         for name, value in raw.items():
             if name not in SCHEMA:
                 raise CaseError(
@@ -194,12 +176,19 @@ class Validator:
             self.dim = dim
         head = self.filled("case", "case", self.section("case", head_raw))
         head.setdefault("name", self.path.stem)
+        return head
 
-        tank = Tank(**self.filled("tank", "tank", self.section("tank", raw.get("tank", {}))))
-        spacing = self.filled(
-            "particles", "particles", self.section("particles", raw.get("particles", {}))
-        )["spacing"]
-        time = Time(**self.filled("time", "time", self.section("time", raw.get("time", {}))))
+    def tank(self, table: Any) -> Tank:
+        return Tank(**self.filled("tank", "tank", self.section("tank", table)))
+
+    def spacing(self, table: Any) -> float:
+        """particles.spacing, m."""
+        values = self.filled("particles", "particles", self.section("particles", table))
+        spacing: float = values["spacing"]
+        return spacing
+
+    def time(self, table: Any) -> Time:
+        time = Time(**self.filled("time", "time", self.section("time", table)))
         if time.step > time.end:
             raise self.fail(
                 "time.step", time.step, f"must not exceed time.end = {toml_value(time.end)}"
@@ -211,17 +200,21 @@ class Validator:
                 f"gives {time.end / time.step:.3g} steps to time.end = {toml_value(time.end)} s, "
                 f"more than {MAX_STEPS:.0e}",
             )
-        solver = Solver(
-            **self.filled("solver", "solver", self.section("solver", raw.get("solver", {})))
-        )
+        return time
+
+    def solver(self, table: Any) -> Solver:
+        solver = Solver(**self.filled("solver", "solver", self.section("solver", table)))
         if not solver.surface_n_low < solver.surface_n_high:
             raise self.fail(
                 "solver.surface_n_low",
                 solver.surface_n_low,
                 f"must be below solver.surface_n_high = {toml_value(solver.surface_n_high)}",
             )
-        fluid = self.fluid(raw.get("fluid", {}), tank)
-        output = self.filled("output", "output", self.section("output", raw.get("output", {})))
+        return solver
+
+    def output(self, table: Any, time: Time) -> Output:
+        """[output]; the probe rate defaults to one sample per step and may not exceed it."""
+        output = self.filled("output", "output", self.section("output", table))
         output.setdefault("probe_rate", 1.0 / time.step)
         if output["probe_rate"] * time.step > 1.0 + 1e-9:
             raise self.fail(
@@ -229,124 +222,10 @@ class Validator:
                 output["probe_rate"],
                 f"exceeds one sample per step (1 / time.step = {1.0 / time.step:g} Hz)",
             )
-        self.lattice_bound(tank, spacing, solver.re_number_density)
-        lattice = geometry.Lattice.of(tank.size, tank.closed, spacing, solver.re_number_density)
-        obstacles = self.obstacles(raw.get("obstacles", []), tank, lattice)
-        motion = self.motion(raw["motion"], time) if "motion" in raw else None
-        probes = self.probes(raw.get("probes", []), lattice, obstacles)
-        case = Case(
-            path=self.path,
-            name=head["name"],
-            dimension=self.dim,
-            description=head["description"],
-            source=head["source"],
-            tank=tank,
-            fluid=fluid,
-            spacing=spacing,
-            time=time,
-            solver=solver,
-            probes=probes,
-            output=Output(**output),
-            motion=motion,
-            obstacles=obstacles,
-        )
-        self.particle_count(case)
-        return case
-
-    def fluid(self, table: Any, tank: Tank) -> Fluid:
-        values = self.filled("fluid", "fluid", self.section("fluid", table))
-        depth, blocks = values.get("depth"), values.get("blocks")
-        if (depth is None) == (blocks is None):
-            raise CaseError(
-                f"{self.label}: [fluid] needs exactly one of fluid.depth (m) or fluid.blocks"
-            )
-        height = tank.size[-1]
-        if depth is not None and depth > height + 1e-9:
-            raise self.fail(
-                "fluid.depth", depth, f"fluid outside the tank (height {toml_value(height)} m)"
-            )
-        lo = [-s / 2 for s in tank.size[:-1]] + [0.0]
-        hi = [s / 2 for s in tank.size[:-1]] + [height]
-        for i, block in enumerate(blocks or ()):
-            for a in range(self.dim):
-                if block.min[a] < lo[a] - 1e-9 or block.max[a] > hi[a] + 1e-9:
-                    raise self.fail(
-                        f"fluid.blocks[{i}]",
-                        {"min": list(block.min), "max": list(block.max)},
-                        f"fluid outside the tank {box_text(lo, hi)}",
-                    )
-        return Fluid(
-            depth=depth,
-            blocks=blocks,
-            **{k: values[k] for k in ("density", "viscosity", "gravity")},
-        )
-
-    def obstacles(self, value: Any, tank: Tank, lattice: geometry.Lattice) -> tuple[Block, ...]:
-        if not isinstance(value, list):
-            raise self.fail("obstacles", value, "expected an array of tables [[obstacles]]")
-        lo = [-s / 2 for s in tank.size[:-1]] + [0.0]
-        hi = [s / 2 for s in tank.size[:-1]] + [tank.size[-1]]
-        out = []
-        for i, table in enumerate(value):
-            where = f"obstacles[{i}]"
-            if not isinstance(table, dict):
-                raise self.fail(where, table, "expected a table [[obstacles]]")
-            self.check_keys(where, table, SCHEMA["obstacles"])
-            values = {
-                k: self.value(f"{where}.{toml_key(k)}", SCHEMA["obstacles"][k], v)
-                for k, v in table.items()
-            }
-            values = self.filled(where, "obstacles", values)
-            box = {"min": list(values["min"]), "max": list(values["max"])}
-            if not all(a < b for a, b in zip(values["min"], values["max"], strict=True)):
-                raise self.fail(where, box, "min must be below max on every axis")
-            for a in range(self.dim):
-                if values["min"][a] < lo[a] - 1e-9 or values["max"][a] > hi[a] + 1e-9:
-                    raise self.fail(
-                        where, box, f"the obstacle overlaps the tank walls {box_text(lo, hi)}"
-                    )
-            node_lo, node_hi = lattice.snap_box(values["min"], values["max"])
-            if any(b - a < 1 for a, b in zip(node_lo, node_hi, strict=True)):
-                raise self.fail(
-                    where,
-                    box,
-                    f"thinner than one particles.spacing = {toml_value(lattice.spacing)} m on an "
-                    "axis (its faces snap to the nearest lattice nodes)",
-                )
-            out.append(Block(values["min"], values["max"]))
-        return tuple(out)
-
-    def motion(self, table: Any, time: Time) -> Motion | None:
-        if not isinstance(table, dict):
-            raise self.fail("motion", table, "expected a table [motion]")
-        self.check_keys("motion", table, SCHEMA["motion"])
-        dofs = DOFS if self.dim == 3 else DOFS_2D
-        harmonics = []
-        for dof in DOFS:
-            if dof not in table:
-                continue
-            if dof not in dofs:
-                raise self.fail(
-                    f"motion.{dof}",
-                    table[dof],
-                    "not available in a 2D case (x, z): use " + ", ".join(dofs),
-                )
-            harmonics.append(self.harmonic(dof, table[dof]))
-        pivot = (
-            self.vector("motion.pivot", table["pivot"]) if "pivot" in table else (0.0,) * self.dim
-        )
-        motion_table = None
-        if "table" in table:
-            motion_table = read_motion_table(self, table, time)
-        else:
-            for key in ("table_columns", "table_scale"):
-                if key in table:
-                    raise self.fail(f"motion.{key}", table[key], "needs motion.table")
-        if not harmonics and motion_table is None:
-            return None
-        return Motion(tuple(harmonics), motion_table, pivot)
+        return Output(**output)
 
     def harmonic(self, dof: str, value: Any) -> Harmonic:
+        """`[motion] <dof> = { amplitude, omega | period, phase, ramp }`."""
         where = f"motion.{dof}"
         unit = "deg" if dof in ROTATIONS else "m"
         if not isinstance(value, dict):
@@ -364,199 +243,34 @@ class Validator:
         omega = v["omega"] if "omega" in v else 2.0 * math.pi / v["period"]
         return Harmonic(dof, v["amplitude"], omega, v.get("phase", 0.0), v.get("ramp", 0.0))
 
-    def probes(
-        self, value: Any, lattice: geometry.Lattice, obstacles: tuple[Block, ...]
-    ) -> tuple[Probe, ...]:
-        if not isinstance(value, list):
-            raise self.fail("probes", value, "expected an array of tables [[probes]]")
-        out: list[Probe] = []
-        boxes = [lattice.snap_box(b.min, b.max) for b in obstacles]
-        for i, table in enumerate(value):
-            where = f"probes[{i}]"
-            if not isinstance(table, dict):
-                raise self.fail(where, table, "expected a table [[probes]]")
-            kinds = PROBE_KEYS
-            if "kind" in table and (
-                not isinstance(table["kind"], str) or table["kind"] not in kinds
-            ):
-                raise self.fail(
-                    f"{where}.kind", table["kind"], "unknown probe kind; one of " + ", ".join(kinds)
-                )
-            self.check_keys(where, table, SCHEMA["probes"])
-            if "kind" not in table:
+    def probe_keys(self, where: str, table: Any, taken: Sequence[Probe]) -> tuple[str, str]:
+        """(kind, name) of one `[[probes]]` table whose keys are those of its kind, every
+        required one present, and whose name is well formed and not among `taken`."""
+        if not isinstance(table, dict):
+            raise self.fail(where, table, "expected a table [[probes]]")
+        kinds = PROBE_KEYS
+        if "kind" in table and (not isinstance(table["kind"], str) or table["kind"] not in kinds):
+            raise self.fail(
+                f"{where}.kind", table["kind"], "unknown probe kind; one of " + ", ".join(kinds)
+            )
+        self.check_keys(where, table, SCHEMA["probes"])
+        if "kind" not in table:
+            raise CaseError(f"{self.label}: {where}.kind is required: one of " + ", ".join(kinds))
+        kind: str = table["kind"]
+        allowed = PROBE_KEYS[kind]
+        for k in table:
+            if k not in allowed:
                 raise CaseError(
-                    f"{self.label}: {where}.kind is required: one of " + ", ".join(kinds)
+                    f"{self.label}: {where}.{toml_key(k)} is not a key of a {kind} probe; "
+                    "its keys: " + ", ".join(allowed)
                 )
-            kind = table["kind"]
-            allowed = PROBE_KEYS[kind]
-            for k in table:
-                if k not in allowed:
-                    raise CaseError(
-                        f"{self.label}: {where}.{toml_key(k)} is not a key of a {kind} probe; "
-                        "its keys: " + ", ".join(allowed)
-                    )
-            spec = SCHEMA["probes"]
-            for k in allowed:
-                if k not in table and spec[k].default is REQUIRED:
-                    raise CaseError(f"{self.label}: {where}.{k} is required: {spec[k].doc}")
-            name = self.value(f"{where}.name", spec["name"], table["name"])
-            if not _NAME_RE.fullmatch(name):
-                raise self.fail(f"{where}.name", name, "use letters, digits, '_', '-' and '.' only")
-            if any(p.name == name for p in out):
-                raise self.fail(f"{where}.name", name, "duplicate probe name")
-            radius = None
-            if "radius" in allowed:
-                default = ELEVATION_RADIUS if kind == "elevation" else 2.1
-                radius = (
-                    self.number(f"{where}.radius", table["radius"], spec["radius"].range)
-                    if "radius" in table
-                    else default * lattice.spacing
-                )
-            if kind == "pressure":
-                position = self.vector(f"{where}.position", table["position"])
-                normal = self.pressure_normal(where, name, table, position, lattice, boxes)
-                out.append(Probe(name, kind, position, normal, radius))
-            elif kind == "elevation":
-                position = self.vector(f"{where}.position", table["position"], horizontal=True)
-                self.check_gauge(where, name, position, lattice, boxes)
-                out.append(Probe(name, kind, position, (), radius))
-            else:
-                wall = self.value(f"{where}.wall", spec["wall"], table["wall"])
-                allowed_walls = [
-                    w
-                    for w, (axis, side) in WALLS.items()
-                    if (self.dim == 3 or axis != 1) and (lattice.closed or w != "z+")
-                ]
-                if wall not in allowed_walls:
-                    raise self.fail(
-                        f"{where}.wall",
-                        wall,
-                        f"no such wall in this {self.dim}D "
-                        f"{'closed' if lattice.closed else 'open'} tank; one of "
-                        + ", ".join(allowed_walls),
-                    )
-                out.append(Probe(name, kind, (), (), None, wall))
-        return tuple(out)
-
-    def pressure_normal(
-        self,
-        where: str,
-        name: str,
-        table: dict[str, Any],
-        position: tuple[float, ...],
-        lattice: geometry.Lattice,
-        boxes: list[tuple[tuple[int, ...], tuple[int, ...]]],
-    ) -> tuple[float, ...]:
-        """The unit normal into the fluid of a pressure probe on a tank wall or obstacle face."""
-        tol = PROBE_WALL_TOLERANCE * lattice.spacing + 1e-9
-        walls = sorted(
-            lattice.walls_near(position, tol) + lattice.obstacle_faces_near(boxes, position, tol)
-        )
-        if not walls:
-            on = " or an obstacle face" if boxes else ""
-            raise self.fail(
-                f"{where}.position",
-                list(position),
-                f"probe {name!r} is not on a tank wall{on} (within {tol:.3g} m = "
-                f"{PROBE_WALL_TOLERANCE} particles.spacing of a wall inside "
-                f"{box_text(lattice.inner_min, lattice.inner_max)})",
-            )
-        for k, (node_lo, node_hi) in enumerate(boxes):
-            # Inside the box by more than `tol`, or on a tank wall the box covers.
-            lo, hi = lattice.box_coords(node_lo, node_hi)
-            n = lattice.intervals
-            if all(
-                (lo[a] - tol if node_lo[a] == 0 else lo[a] + tol)
-                < position[a]
-                < (hi[a] + tol if node_hi[a] == n[a] else hi[a] - tol)
-                for a in range(self.dim)
-            ):
-                raise self.fail(
-                    f"{where}.position",
-                    list(position),
-                    f"probe {name!r} is inside obstacles[{k}] (snapped to {box_text(lo, hi)})",
-                )
-        inward = walls[0][1]
-        if "normal" in table:
-            given = self.vector(f"{where}.normal", table["normal"])
-            norm = math.sqrt(sum(c * c for c in given))
-            if norm == 0.0:
-                raise self.fail(f"{where}.normal", list(given), "must not be zero")
-            normal = tuple(c / norm for c in given)
-            if sum(a * b for a, b in zip(normal, inward, strict=True)) <= 0.0:
-                raise self.fail(f"{where}.normal", list(given), "must point into the tank")
-            return normal
-        if len(walls) > 1 and abs(walls[0][0] - walls[1][0]) < 1e-12:
-            raise self.fail(
-                f"{where}.position",
-                list(position),
-                f"probe {name!r} is at an edge between walls: give {where}.normal",
-            )
-        return inward
-
-    def check_gauge(
-        self,
-        where: str,
-        name: str,
-        position: tuple[float, ...],
-        lattice: geometry.Lattice,
-        boxes: list[tuple[tuple[int, ...], tuple[int, ...]]],
-    ) -> None:
-        """A wave gauge's line must be inside the tank and not over an obstacle."""
-        lo, hi = lattice.inner_min[:-1], lattice.inner_max[:-1]
-        if not all(a < x < b for a, x, b in zip(lo, position, hi, strict=True)):
-            raise self.fail(
-                f"{where}.position",
-                list(position),
-                f"wave gauge {name!r} is not inside the tank {box_text(lo, hi)}",
-            )
-        for k, (node_lo, node_hi) in enumerate(boxes):
-            a, b = lattice.box_coords(node_lo, node_hi)
-            if all(a[j] <= position[j] <= b[j] for j in range(len(position))):
-                raise self.fail(
-                    f"{where}.position",
-                    list(position),
-                    f"wave gauge {name!r} stands over obstacles[{k}] (the gauge measures the "
-                    "surface height from the tank bottom)",
-                )
-
-    def too_many(self, key: str, value: Any, count: float, what: str) -> CaseError:
-        need = count * BYTES_PER_PARTICLE
-        return self.fail(
-            key,
-            value,
-            f"{what} {count:,.0f} particles, about {need / 1024**3:,.3g} GiB at "
-            f"{BYTES_PER_PARTICLE} B each (limit {case_schema.MAX_MEMORY_BYTES / 1024**3:.3g} "
-            "GiB, this machine's memory): use a larger spacing",
-        )
-
-    def lattice_bound(self, tank: Tank, spacing: float, re: float) -> None:
-        """Reject a lattice too large for memory before any array of it is built: every axis
-        has a wall with `dummy_layers` layers behind it, at least (layers + 1) x the product of
-        the other axes' node counts particles."""
-        n = [s / spacing + 1.0 for s in tank.size]
-        layers = geometry.dummy_layers_for(re) + 1.0
-        bound = max(layers * math.prod(n[:a] + n[a + 1 :]) for a in range(len(n)))
-        # `not <=` also catches inf and nan
-        if not bound * BYTES_PER_PARTICLE <= case_schema.MAX_MEMORY_BYTES:
-            raise self.too_many("particles.spacing", spacing, bound, "gives the walls at least")
-
-    def particle_count(self, case: Case) -> None:
-        spacing = case.spacing
-        key = "particles.spacing"
-        lattice = geometry.lattice_of(case)
-        for i, block in enumerate(case.obstacles):
-            lo, hi = lattice.snap_box(block.min, block.max)
-            nodes = math.prod(b - a + 1 for a, b in zip(lo, hi, strict=True))
-            if nodes * BYTES_PER_PARTICLE > case_schema.MAX_MEMORY_BYTES:
-                raise self.too_many(f"obstacles[{i}]", block.min, nodes, "holds")
-        counts = geometry.count_particles(case)
-        if counts.fluid < MIN_FLUID_PARTICLES:
-            raise self.fail(
-                key,
-                spacing,
-                f"gives {counts.fluid} fluid particles, at least {MIN_FLUID_PARTICLES} are needed: "
-                "use a smaller spacing",
-            )
-        if counts.total * BYTES_PER_PARTICLE > case_schema.MAX_MEMORY_BYTES:
-            raise self.too_many(key, spacing, counts.total, "gives")
+        spec = SCHEMA["probes"]
+        for k in allowed:
+            if k not in table and spec[k].default is REQUIRED:
+                raise CaseError(f"{self.label}: {where}.{k} is required: {spec[k].doc}")
+        name: str = self.value(f"{where}.name", spec["name"], table["name"])
+        if not _NAME_RE.fullmatch(name):
+            raise self.fail(f"{where}.name", name, "use letters, digits, '_', '-' and '.' only")
+        if any(p.name == name for p in taken):
+            raise self.fail(f"{where}.name", name, "duplicate probe name")
+        return kind, name

@@ -1,6 +1,7 @@
-"""Reading a tank motion from a CSV file (`[motion] table = ...`): columns t, x, y, z, roll,
-pitch, yaw (renamed by `table_columns`, scaled by `table_scale`), time strictly increasing and
-covering [0, time.end]. Errors name the file, the row, the column and the value.
+"""The tank's motion, `[motion]`: the harmonic degrees of freedom (`Validator.harmonic`) and a
+motion read from a CSV file (`table = ...`): columns t, x, y, z, roll, pitch, yaw (renamed by
+`table_columns`, scaled by `table_scale`), time strictly increasing and covering [0, time.end].
+Errors name the file, the row, the column and the value.
 """
 
 from __future__ import annotations
@@ -9,23 +10,55 @@ import csv
 import math
 import os
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
-from rsmps.case_model import MotionTable, Time
+from rsmps.case_model import Motion, MotionTable, Time
 from rsmps.case_schema import (
     DATA_ENV,
     DEFAULT_DATA_DIR,
+    DOFS,
+    DOFS_2D,
+    SCHEMA,
     TABLE_COLUMNS,
     TABLE_COLUMNS_2D,
     toml_key,
     toml_value,
 )
+from rsmps.case_validation import Validator
 from rsmps.errors import CaseError
 
-if TYPE_CHECKING:
-    from rsmps.case_validation import Validator
+
+def read_motion(v: Validator, table: Any, time: Time) -> Motion | None:
+    """The `[motion]` section: its harmonics, its table and the pivot; None when it moves
+    nothing."""
+    if not isinstance(table, dict):
+        raise v.fail("motion", table, "expected a table [motion]")
+    v.check_keys("motion", table, SCHEMA["motion"])
+    dofs = DOFS if v.dim == 3 else DOFS_2D
+    harmonics = []
+    for dof in DOFS:
+        if dof not in table:
+            continue
+        if dof not in dofs:
+            raise v.fail(
+                f"motion.{dof}",
+                table[dof],
+                "not available in a 2D case (x, z): use " + ", ".join(dofs),
+            )
+        harmonics.append(v.harmonic(dof, table[dof]))
+    pivot = v.vector("motion.pivot", table["pivot"]) if "pivot" in table else (0.0,) * v.dim
+    motion_table = None
+    if "table" in table:
+        motion_table = read_motion_table(v, table, time)
+    else:
+        for key in ("table_columns", "table_scale"):
+            if key in table:
+                raise v.fail(f"motion.{key}", table[key], "needs motion.table")
+    if not harmonics and motion_table is None:
+        return None
+    return Motion(tuple(harmonics), motion_table, pivot)
 
 
 def table_path(v: Validator, value: str) -> Path:
@@ -44,7 +77,7 @@ def table_path(v: Validator, value: str) -> Path:
 
 
 def read_motion_table(v: Validator, table: dict[str, Any], time: Time) -> MotionTable:
-    """The `[motion]` table's CSV file, read and checked (SPEC §8: monotonic time)."""
+    """The `[motion]` table's CSV file, read and checked (time strictly increasing)."""
     file = table["table"]
     if not isinstance(file, str):
         raise v.fail("motion.table", file, "expected a string (a CSV file's path)")
