@@ -1,0 +1,5 @@
+"""`python -m rsmps.bench`: the benchmarks' command line (see rsmps.bench.cli)."""
+
+from rsmps.bench.cli import main
+
+raise SystemExit(main())
