@@ -16,7 +16,7 @@ difference started at the PCG tolerance and the histories parted after half a pe
 compares the histories over 1.5 periods, which include the first surge-wall peaks, and prints
 the peaks of the first period.
 
-The seed's findings (rsmps.findings): cases 1-5 over 6 periods at l0 = 10 mm.
+The seed's findings (rsmps.studies.seed): cases 1-5 over 6 periods at l0 = 10 mm.
 
 Slow: the mirror test is four 3D runs of 1.5 periods at l0 = 0.02 m (about 8 minutes on two
 cores); the findings five runs of 6 periods (hours at 10 mm).
@@ -31,9 +31,9 @@ import numpy as np
 import pytest
 import rsmps
 from conftest import ROOT, save_plot
-from rsmps.findings import HEIGHTS, PHASE_CASES, SWAY_CASE, count_peaks, seed_findings, smooth
 from rsmps.geometry import build_tank
 from rsmps.run import create_simulation
+from rsmps.studies.seed import HEIGHTS, PHASE_CASES, SWAY_CASE, count_peaks, seed_findings, smooth
 from rsmps.study import study
 
 pytest.importorskip("rsmps._rsmps")
@@ -97,7 +97,7 @@ def test_opposite_surge_phases_are_mirror_images(tmp_path: Path, plus: str, minu
 
 
 def test_peak_counting_on_synthetic_histories() -> None:
-    """The two-peak criterion of rsmps.findings on histories whose answer is known."""
+    """The two-peak criterion of rsmps.studies.seed on histories whose answer is known."""
     t = np.arange(0.0, PERIOD, 5e-4)
     bump = lambda c, w, h: h * np.exp(-(((t - c) / w) ** 2))  # noqa: E731
     one = bump(0.3, 0.05, 2000.0)
@@ -117,7 +117,7 @@ def test_peak_counting_on_synthetic_histories() -> None:
 
 @pytest.mark.slow
 def test_seed_findings(tmp_path: Path) -> None:
-    """SPEC §4: the seed's three findings on cases 1-5 over 6 periods (rsmps.findings says how
+    """SPEC §4: the seed's three findings on cases 1-5 over 6 periods (rsmps.studies.seed says how
     each is measured). The issue asks for l0 = 10 mm; RSMPS_SEED_SPACING sets another spacing,
     RSMPS_SEED_STUDY an output folder to keep. The time step keeps the paper's dt / l0 =
     5e-4 s / 5 mm (1e-3 s at 10 mm, about 15 min per case on two cores; RSMPS_SEED_STEP sets

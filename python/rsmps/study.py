@@ -18,14 +18,15 @@
   StudyError naming the failed cases (after drawing the figures of the completed ones).
 - Figures (rsmps.plots): per case `<stem>_pressure.png`, `<stem>_elevation.png`,
   `<stem>_snapshots.png`; for the sway + surge cases `phase_<probe>.png`.
-- Findings: when the study holds the seed's cases 1-5, the seed's three findings measured on
-  them (rsmps.findings) are printed and written to `OUT/findings.txt`.
+- Analyses (`rsmps.studies.ANALYSES`, or those given): each one for which a run of one of its
+  cases completed is printed and written to its file in OUT.
 """
 
 from __future__ import annotations
 
 import json
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -35,8 +36,8 @@ from rsmps.case import load_case
 from rsmps.case_model import Case
 from rsmps.checkpoint import check_case, read_checkpoint
 from rsmps.errors import CaseError, RsmpsError, SolverError
-from rsmps.findings import PHASE_CASES, SWAY_CASE, seed_findings
 from rsmps.snapshots import FILE_NAME as PARTICLES_FILE
+from rsmps.studies import ANALYSES, Analysis
 
 DEFAULT_SNAPSHOT_INTERVAL = 0.02
 """s between snapshots for a case that sets none (0.02 s is ~1/54 of the seed's period)."""
@@ -137,11 +138,13 @@ def study(
     snapshot_interval: float | None = None,
     plots: bool = True,
     progress: bool = True,
+    analyses: Sequence[Analysis] | None = None,
 ) -> StudyResult:
     """Run every case of `case_dir` into `out_dir/<stem>` (default runs/study-<dirname>),
-    skipping those completed earlier, then draw the figures into `out_dir/plots` (module
-    docstring). Raises CaseError before any run, PlotError when matplotlib is missing (checked
-    before any run), StudyError when some cases failed."""
+    skipping those completed earlier, then draw the figures into `out_dir/plots` and run the
+    `analyses` (default `rsmps.studies.ANALYSES`) that apply (module docstring). Raises
+    CaseError before any run, PlotError when matplotlib is missing (checked before any run),
+    StudyError when some cases failed."""
     from rsmps.run import run
 
     files = case_files(case_dir, only)
@@ -193,10 +196,12 @@ def study(
         result.plots = draw(out, [s for s in cases if s not in result.failed])
         _say(f"{len(result.plots)} figures in {out / 'plots'}", progress)
     done = [s for s in cases if s not in result.failed]
-    if any(s in done for s in (SWAY_CASE, *PHASE_CASES)):
-        text = seed_findings(out).table()
-        (out / "findings.txt").write_text(text + "\n", encoding="utf-8")
-        _say(f"findings in {out / 'findings.txt'}:\n{text}", progress)
+    for analysis in ANALYSES if analyses is None else analyses:
+        if any(s in done for s in analysis.cases):
+            text = analysis.report(out)
+            path = out / analysis.file
+            path.write_text(text + "\n", encoding="utf-8")
+            _say(f"{analysis.name} in {path}:\n{text}", progress)
     if result.failed:
         names = ", ".join(f"{s} ({m})" for s, m in result.failed.items())
         raise StudyError(f"{len(result.failed)} of {len(cases)} cases failed: {names}")
