@@ -1,4 +1,4 @@
-"""Case files: loading, defaults, and one clear error per kind of mistake (SPEC §6, §8)."""
+"""Case files: loading, defaults, and one clear error per kind of mistake."""
 
 from __future__ import annotations
 
@@ -486,11 +486,12 @@ def test_a_file_that_is_not_utf8_is_a_case_error(tmp_path):
         load_case(path)
 
 
-# Regressions found by tests/test_fuzz_case.py.
+# Malformed inputs of the kinds tests/test_fuzz_case.py generates.
 
 
 def test_probe_kind_that_is_not_a_string_is_a_case_error(write_case):
-    """`kind = []` raised TypeError (unhashable list) instead of naming the key."""
+    """`kind = []` (an unhashable list) is an unknown probe kind named by its key, not a
+    TypeError."""
     with pytest.raises(CaseError, match=r"probes\[0\]\.kind = \[\]: unknown probe kind"):
         load_case(write_case(replace(CASE_2D, 'kind = "pressure"', "kind = []")))
 
@@ -504,8 +505,8 @@ def test_probe_kind_that_is_not_a_string_is_a_case_error(write_case):
     ],
 )
 def test_keys_and_values_with_newlines_stay_on_one_line(write_case, edit, needle):
-    """A quoted TOML key or a value with a newline broke the one-line message (and "P1\\n"
-    passed the probe-name check)."""
+    """A quoted TOML key or a value with a newline stays on the message's one line (and "P1\\n"
+    fails the probe-name check)."""
     with pytest.raises(CaseError) as e:
         load_case(write_case(replace(CASE_2D, *edit)))
     assert "\n" not in str(e.value) and needle in str(e.value)
@@ -521,7 +522,7 @@ def test_keys_and_values_with_newlines_stay_on_one_line(write_case, edit, needle
 )
 def test_unreadable_motion_tables_are_case_errors(write_case, tmp_path, table, needle):
     """A NUL in the path (ValueError), an unknown ~user (RuntimeError) and a file that is not
-    UTF-8 (UnicodeDecodeError) escaped as tracebacks."""
+    UTF-8 (UnicodeDecodeError) are CaseErrors, not tracebacks."""
     (tmp_path / "binary.csv").write_bytes(b"t,x\n0,\xff\xfe\n")
     text = CASE_2D + f"\n[motion]\ntable = {table}\n"
     with pytest.raises(CaseError, match=needle):

@@ -4,8 +4,8 @@ Random tables, keys, values and types grafted onto a valid case, truncated or co
 units written into numbers, negative and huge sizes: `load_case` either returns a `Case` or
 raises `CaseError`; `rsmps info` (in-process, `cli.main`) exits 0, or 2 with one line
 `rsmps: error: ...`, and never prints a traceback. The memory limit is lowered to a few
-thousand particles so that a case that does load builds its tank in milliseconds. Every bug
-it found has a regression test in tests/test_case.py.
+thousand particles so that a case that does load builds its tank in milliseconds. The kinds of
+input that need a message of their own have a test each in tests/test_case.py.
 """
 
 from __future__ import annotations

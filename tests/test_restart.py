@@ -1,4 +1,4 @@
-"""Checkpoint and restart (SPEC §8): a run stopped half-way (by its end time, Ctrl-C or `kill -9`)
+"""Checkpoint and restart: a run stopped half-way (by its end time, Ctrl-C or `kill -9`)
 and continued with `--restart` is bitwise the run that went straight through; numerical trouble
 stops with one line and exit 2 and keeps the last checkpoint. The runs inside pytest use one
 thread, the command-line runs all cores: the comparisons also span thread counts."""
@@ -131,8 +131,9 @@ def test_restart_rejects_another_case(write_case, tmp_path):
 
 
 def test_restart_reads_the_checkpoints_of_format_1(write_case, tmp_path):
-    """Format 1 had no `solution` (the warm start, then the clamped pressure): such a checkpoint
-    still restores, and its run completes; in format 2 the key is required."""
+    """A format-1 checkpoint has no `solution` (the warm start of the next pressure solve; the
+    stored pressure starts it instead): it still restores, and its run completes; in format 2
+    the key is required."""
     path = write_case(STATIC_2D)
     out = tmp_path / "run"
     first = rsmps.run(rsmps.load_case(path, end=0.1), out, progress=False, threads=1)

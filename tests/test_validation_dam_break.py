@@ -88,10 +88,10 @@ def test_dam_break_front_against_martin_moyce(tmp_path: Path) -> None:
 
 
 def test_dam_break_demo_splash_does_not_leave_the_domain(tmp_path: Path) -> None:
-    """Regression: the demo case stopped at t = 0.554 s when a lone particle splashed to 0.8 m,
-    above the open tank's domain (then 2 H); the domain now reaches 4 H. And at t = 0.599 s when
-    a drop that had splashed above the right wall drifted out over it: such a particle is now
-    spilled (taken out of the flow), a handful at most, and recorded in results.h5."""
+    """The demo case runs to its end: at t = 0.554 s a lone particle splashes to 0.8 m (twice
+    the tank's height H), inside the open tank's domain (4 H high), and at t = 0.599 s a drop
+    that has splashed above the right wall drifts out over it and is spilled (taken out of the
+    flow), a handful at most, recorded in results.h5."""
     case = rsmps.load_case(ROOT / "cases" / "dam_break_2d.toml")
     result = rsmps.run(case, tmp_path / "run", progress=False)
     t, p = result.probe("R1")

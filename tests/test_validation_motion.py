@@ -1,4 +1,4 @@
-"""Tank motion validations with analytic answers (SPEC §5).
+"""Tank motion validations with analytic answers.
 
 - Constant horizontal acceleration a: the free surface settles at the slope atan(a/g).
 - A tank spinning about z at constant rate: paraboloid surface, rise Omega^2 R^2 / 2g within 10 %.

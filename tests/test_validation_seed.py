@@ -1,4 +1,4 @@
-"""The seed paper's cases (SPEC §4) at coarse spacing.
+"""The seed paper's cases at coarse spacing.
 
 Mirror symmetry: cases 2 (surge phase 0 deg) and 4 (180 deg), and 3 (90 deg) and 5 (270 deg),
 are mirror images in y, so the surge-wall pressures of one at y = +B/2 equal those of the other
@@ -10,11 +10,10 @@ first period and to 0.04-1.6 % through 1.5 periods (depending on the build: an i
 amplify round-off (which no floating-point solver keeps mirror-exact: neighbour sums run in a
 different order on the two sides) to 5-38 % of the peak by 2 periods and 14-57 % by 3. The peak
 pressure of each period stays mirrored much longer (within 1.3 % at B1 and B2 over 3 periods,
-6.8 % at B3).
-Before the aggregation of the multigrid preconditioner was made mirror-symmetric, the
-difference started at the PCG tolerance and the histories parted after half a period. The test
-compares the histories over 1.5 periods, which include the first surge-wall peaks, and prints
-the peaks of the first period.
+6.8 % at B3). The aggregation of the multigrid preconditioner is mirror-symmetric: with one that
+is not, the difference starts at the PCG tolerance and the histories part after half a period.
+The test compares the histories over 1.5 periods, which include the first surge-wall peaks, and
+prints the peaks of the first period.
 
 The seed's findings (rsmps.studies.seed): cases 1-5 over 6 periods at l0 = 10 mm.
 
@@ -117,13 +116,13 @@ def test_peak_counting_on_synthetic_histories() -> None:
 
 @pytest.mark.slow
 def test_seed_findings(tmp_path: Path) -> None:
-    """SPEC §4: the seed's three findings on cases 1-5 over 6 periods (rsmps.studies.seed says how
+    """The seed's three findings on cases 1-5 over 6 periods (rsmps.studies.seed says how
     each is measured). The issue asks for l0 = 10 mm; RSMPS_SEED_SPACING sets another spacing,
     RSMPS_SEED_STUDY an output folder to keep. The time step keeps the paper's dt / l0 =
     5e-4 s / 5 mm (1e-3 s at 10 mm, about 15 min per case on two cores; RSMPS_SEED_STEP sets
     another): at l0 = 20 mm, dt = 1e-3 s moved the findings' mean peaks of case 1 by -0.5 to
     +2.6 % against dt = 5e-4 s (A3 double peaks in 3 of 5 periods with both).
-    Measured at 10 mm (bc625fb, 2,100-2,900 s per case on one thread): A3 two peaks in 4 of 5
+    Measured at 10 mm (2,100-2,900 s per case on one thread): A3 two peaks in 4 of 5
     periods; A above B in every phase case at every height; spread across the phases 0.4/1.0/1.1 %
     at A1/A2/A3 against 1.3/2.0/5.3 % at B1/B2/B3."""
     spacing = float(os.environ.get("RSMPS_SEED_SPACING", "0.01"))

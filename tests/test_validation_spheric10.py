@@ -5,15 +5,13 @@ errors printed; the first peak within the experimental spread, 37.1 +- 7.3 mbar 
 
 Slow: 8 s of simulated time at l0 = 4 mm, dt = 2e-4 s (about 6 minutes on two cores).
 
-History of the first peak (experiment 3.68 kPa at 2.375 s): with the default "minimum" gradient
-2.25 kPa at 2.380 s, 1.95 kPa at 2.370 s after the wall guard and the symmetric multigrid, 2.37
-kPa at 2.380 s at 3ed4a83 (2.29 kPa at 2.400 s at l0 = 3 mm), all below the spread: the
-minimum model's numerical damping weakens the wave (cases/spheric_test10_2d.toml). With the
-case's "difference" gradient (the test's run, 8 s, at 866494b): 3.18 kPa at 2.395 s (+20 ms);
-the later impacts 14.8, 14.5, 15.1 kPa at 4.034, 5.634, 7.235 s against 3.89, 2.66, 7.15 kPa at
-4.067, 5.672, 7.303 s (raw samples; 4.9, 4.0, 3.2 kPa averaged over 5 ms), 32-68 ms early.
-With the multigrid in f32 storage (5dfb6fb): 3.33 kPa at 2.403 s (+28 ms); later raw peaks 22.7,
-34.1, 23.1 kPa at 4.034, 5.631, 7.272 s: the later impacts are spikes of the chaos, not figures.
+The first peak (experiment 3.68 kPa at 2.375 s), measured with the case's "difference" gradient
+(the test's run, 8 s): 3.33 kPa at 2.403 s (+28 ms). The later impacts, raw peaks 22.7, 34.1,
+23.1 kPa at 4.034, 5.631, 7.272 s against 3.89, 2.66, 7.15 kPa at 4.067, 5.672, 7.303 s, are
+spikes of the chaotic flow, not figures to compare: the multigrid's f32 storage alone moves them
+by 8-20 kPa. With the default "minimum" gradient the first peak is 1.9-2.4 kPa at 2.37-2.38 s
+(2.29 kPa at 2.400 s at l0 = 3 mm), below the spread: the minimum model's numerical damping
+weakens the wave (cases/spheric_test10_2d.toml).
 """
 
 from __future__ import annotations

@@ -7,17 +7,16 @@ H4: the column headed H1 is wet at 0.2 s, before the front reaches the obstacle 
 is the gauge at x_R = 1.488 m nearest the column, and the one headed H3 stays dry until 0.8 s
 behind the obstacle, x_R = 0.496 m (AQUAgpusph's plot script reads them in the same order).
 
-Criteria, fixed before the first run at this spacing: the front reaches P1 (first sample above
+Criteria: the front reaches P1 (first sample above
 1 kPa) within 10 % of the measured time; H2 (mid-tank) and H4 (the reservoir, where the column
 drains) within an RMS of 10 % of their measured maximum over 0-2 s. H1 and H3 (behind the
 obstacle and in the returning flow) and the peak pressures are printed only: at 20 mm a
 sensor's 42 mm radius smooths the peaks, and the splash over the obstacle is under-resolved.
 
-Measured at l0 = 20 mm (this test): until particles that splash over the open tank's walls were
-taken out of the flow (spilled, 9ef5cd3) the run stopped at t = 0.75 s, one having left over a
-side wall. Now it runs through: arrival +10.4 % (0.435 s against 0.394 s, the xfail below: the
-bound of 10 % stays as fixed), RMS H1 19.6 %, H2 7.6 %, H3 19.0 %, H4 3.9 %; peak P1 51.8 kPa
-against 11.2 kPa (a lone impact spike). At l0 = 40 mm (`--spacing 0.04`, not this test):
+Measured at l0 = 20 mm (this test; particles that splash over the open tank's walls are spilled,
+taken out of the flow, so the run goes through): arrival +10.4 % (0.435 s against 0.394 s, the
+xfail below: the bound stays at 10 %), RMS H1 19.6 %, H2 7.6 %, H3 19.0 %, H4 3.9 %; peak P1
+51.8 kPa against 11.2 kPa (a lone impact spike). At l0 = 40 mm (`--spacing 0.04`, not this test):
 arrival +18.5 % (0.467 s), RMS H1 20.3 %, H2 7.7 %, H3 21.6 %, H4 2.8 %: the arrival converges
 towards the experiment with the resolution.
 
@@ -60,7 +59,7 @@ def arrival(t: np.ndarray, p: np.ndarray, threshold: float = 1000.0) -> float:
     strict=True,
     raises=AssertionError,
     reason="at 20 mm the front reaches P1 10.4 % after the experiment (0.435 s against 0.394 s; "
-    "bound 10 %), measured at 9ef5cd3; the water heights H2 and H4 pass",
+    "bound 10 %); the water heights H2 and H4 pass",
 )
 def test_spheric2_front_arrival_and_water_heights(tmp_path: Path) -> None:
     exp = np.loadtxt(data_dir("spheric_test2_kleefsman_dambreak3d") / "test_case_2_exp_data.dat",

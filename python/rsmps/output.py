@@ -1,6 +1,6 @@
 """Run output: `results.h5` (probe histories, the resolved case, run metadata) and `probes.csv`.
 
-Layout of results.h5 (SPEC §6):
+Layout of results.h5:
 
 - `/case`: the resolved case as JSON text (attribute `file`: the case file's path).
 - `/probes/<name>/time` (s), `/probes/<name>/value` (Pa for pressure, m for elevation, N for a

@@ -51,7 +51,7 @@ class StudyError(RsmpsError):
 class StudyResult:
     out_dir: Path
     ran: list[str] = field(default_factory=list)
-    """stems run now"""
+    """stems run by this call"""
     skipped: list[str] = field(default_factory=list)
     """stems completed earlier for the same case"""
     failed: dict[str, str] = field(default_factory=dict)

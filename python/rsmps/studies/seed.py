@@ -1,4 +1,4 @@
-"""The seed paper's findings (SPEC §4), measured on the runs of a seed study.
+"""The seed paper's findings, measured on the runs of a study of its cases 1-5 (cases/seed).
 
 The seed reports, for the tank shaken at 5.82 rad/s:
 
@@ -8,7 +8,7 @@ The seed reports, for the tank shaken at 5.82 rad/s:
 3. changing the surge phase changes the sway-wall pressure little and the surge-wall pressure a
    lot: the spread of the peaks across the phases 0, 90, 180, 270 deg is larger at B_k than at A_k.
 
-How they are measured, fixed before looking at any run:
+How they are measured:
 
 - Every probe history is first smoothed by a centred moving average over `SMOOTH` s (an
   explicit post-processing step; the raw samples in results.h5 are untouched): MPS pressures
@@ -19,12 +19,10 @@ How they are measured, fixed before looking at any run:
 - Two peaks in a period: local maxima of the smoothed history with a topographic prominence
   (height above the higher of the lowest points between it and a higher maximum on either side)
   of at least `PROMINENCE` of the period's maximum. The finding holds when most of the counted
-  periods show at least two.
-
-The criterion and window were first set before any run (5 ms, a dip below half the lower peak);
-the first run of case 1 at l0 = 20 mm showed double humps at A1-A3 in the late periods with
-dips to about 80 % of the lower hump, which that missed, and wet-dry noise at A3 that 5 ms left
-in. Prominence and 20 ms replaced them after that run: a choice made on data, stated here.
+  periods show at least two. The prominence and the 20 ms window are chosen on the data of case
+  1 at l0 = 20 mm: its double humps at A1-A3 in the late periods dip to about 80 % of the lower
+  hump, which a dip below half the lower peak would miss, and its wet-dry noise at A3 outlasts
+  a 5 ms window. The other rules are set independently of any run.
 - Spread across phases: (max - min) / mean of the run peaks of the four phase cases.
 """
 
