@@ -9,7 +9,8 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use rsmps::motion::{Dof, Harmonic, Kinematics, Motion, Spline};
 use rsmps::parallel::BusyPool;
-use rsmps::step::{StepRecord, StepStats};
+use rsmps::particles::{Column, Particles, Values};
+use rsmps::run_log::{StepRecord, StepStats};
 use rsmps::{Error, GradientModel, Kind, Params, PreconditionerKind, State, Vector};
 use std::time::{Duration, Instant};
 
@@ -302,20 +303,15 @@ fn array2<'py, const D: usize>(py: Python<'py>, v: &[Vector<D>]) -> Bound<'py, P
 /// it did before.
 const CHECKPOINT_FORMAT: u32 = 2;
 
-/// The keys of the `Simulation.checkpoint()` dict (docs/core-api.md), all required by `restore`
-/// (but `solution` in format 1).
+/// The keys of the `Simulation.checkpoint()` dict (docs/core-api.md) besides the carried
+/// per-particle arrays (`Particles::carried`, by their names), all required by `restore` (but
+/// `solution` in format 1).
 const STATE_KEYS: &[&str] = &[
     "format",
     "dimension",
     "time_step",
     "step_count",
     "order",
-    "positions",
-    "velocities",
-    "pressure",
-    "solution",
-    "number_density",
-    "free_surface",
     "probe_interval",
     "probe_next",
     "probe_times",
@@ -351,12 +347,13 @@ fn state_to_dict<'py, const D: usize>(
     d.set_item("time_step", s.time_step)?;
     d.set_item("step_count", s.step_count)?;
     d.set_item("order", s.order.into_pyarray(py))?;
-    d.set_item("positions", array2::<D>(py, &s.positions))?;
-    d.set_item("velocities", array2::<D>(py, &s.velocities))?;
-    d.set_item("pressure", s.pressure.into_pyarray(py))?;
-    d.set_item("solution", s.solution.into_pyarray(py))?;
-    d.set_item("number_density", s.number_density.into_pyarray(py))?;
-    d.set_item("free_surface", s.surface.into_pyarray(py))?;
+    for (name, values) in s.particles {
+        match values {
+            Values::Vectors(v) => d.set_item(name, array2::<D>(py, &v))?,
+            Values::Reals(v) => d.set_item(name, v.into_pyarray(py))?,
+            Values::Flags(v) => d.set_item(name, v.into_pyarray(py))?,
+        }
+    }
     d.set_item("probe_interval", s.probe_interval)?;
     d.set_item("probe_next", s.probe_next)?;
     d.set_item("probe_times", s.probe_times.into_pyarray(py))?;
@@ -390,7 +387,8 @@ fn state_from_dict<const D: usize>(d: &Bound<'_, PyDict>) -> PyResult<State<D>> 
     let err = |m: String| PyValueError::new_err(format!("checkpoint: {m}"));
     for key in d.keys() {
         let k: String = key.extract()?;
-        if !STATE_KEYS.contains(&k.as_str()) {
+        let carried = Particles::<D>::default().carried().iter().any(|c| c.0 == k);
+        if !carried && !STATE_KEYS.contains(&k.as_str()) {
             return Err(err(format!("unknown key {k:?}")));
         }
     }
@@ -406,7 +404,7 @@ fn state_from_dict<const D: usize>(d: &Bound<'_, PyDict>) -> PyResult<State<D>> 
         };
     }
     macro_rules! array1 {
-        ($k:literal, $ty:ty) => {
+        ($k:expr, $ty:ty) => {
             item($k)?
                 .extract::<PyReadonlyArray1<'_, $ty>>()
                 .map_err(|_| err(format!("{} must be a 1-d {} array", $k, stringify!($ty))))?
@@ -415,7 +413,7 @@ fn state_from_dict<const D: usize>(d: &Bound<'_, PyDict>) -> PyResult<State<D>> 
         };
     }
     macro_rules! array2 {
-        ($k:literal, $cols:expr) => {{
+        ($k:expr, $cols:expr) => {{
             let a = item($k)?
                 .extract::<PyReadonlyArray2<'_, f64>>()
                 .map_err(|_| err(format!("{} must be a 2-d float64 array", $k)))?;
@@ -446,8 +444,6 @@ fn state_from_dict<const D: usize>(d: &Bound<'_, PyDict>) -> PyResult<State<D>> 
             .map(|r| Vector::<D>::from_column_slice(r))
             .collect()
     };
-    let positions = points(array2!("positions", D));
-    let velocities = points(array2!("velocities", D));
     let log_step = array1!("log_step", i64);
     let log_it = array1!("log_pcg_iterations", i64);
     let log_res = array1!("log_pcg_residual", f64);
@@ -481,22 +477,26 @@ fn state_from_dict<const D: usize>(d: &Bound<'_, PyDict>) -> PyResult<State<D>> 
         .into_iter()
         .map(|r| r.to_vec())
         .collect::<Vec<_>>();
-    let pressure = array1!("pressure", f64);
-    let solution = if format == 1 {
-        pressure.clone()
-    } else {
-        array1!("solution", f64)
-    };
+    let mut particles = Vec::new();
+    for (name, column) in Particles::<D>::default().carried() {
+        // Format 1 has no solution: the pressure starts the first solve.
+        let key = if format == 1 && name == "solution" {
+            "pressure"
+        } else {
+            name
+        };
+        let values = match column {
+            Column::Vectors(_) => Values::Vectors(points(array2!(key, D))),
+            Column::Reals(_) => Values::Reals(array1!(key, f64)),
+            Column::Flags(_) => Values::Flags(array1!(key, bool)),
+        };
+        particles.push((name, values));
+    }
     Ok(State {
         time_step: scalar!("time_step", f64),
         step_count: scalar!("step_count", u64),
         order: array1!("order", u32),
-        positions,
-        velocities,
-        pressure,
-        solution,
-        number_density: array1!("number_density", f64),
-        surface: array1!("free_surface", bool),
+        particles,
         probe_interval: scalar!("probe_interval", f64),
         probe_next: scalar!("probe_next", f64),
         probe_times: array1!("probe_times", f64),
@@ -843,7 +843,7 @@ impl Simulation {
     #[pyo3(signature = (repeats = 20))]
     fn matvec_rate(&mut self, py: Python<'_>, repeats: usize) -> (f64, f64) {
         with_sim!(&self.inner, s, _D => {
-            let r = on(py, &mut self.pool, || s.matvec_rate(repeats));
+            let r = on(py, &mut self.pool, || rsmps::bench::matvec_rate(s, repeats));
             (r.bytes, r.seconds)
         })
     }
@@ -877,7 +877,7 @@ fn stream_triad(
     threads: Option<usize>,
 ) -> PyResult<(f64, f64)> {
     let mut pool = thread_pool(threads)?;
-    let r = on(py, &mut pool, || rsmps::bandwidth::triad(elements, repeats));
+    let r = on(py, &mut pool, || rsmps::bench::triad(elements, repeats));
     Ok((r.bytes, r.seconds))
 }
 
@@ -894,7 +894,7 @@ fn compute_seconds(
 ) -> PyResult<f64> {
     let mut pool = thread_pool(threads)?;
     Ok(on(py, &mut pool, || {
-        rsmps::bandwidth::compute(tasks, length, repeats)
+        rsmps::bench::compute(tasks, length, repeats)
     }))
 }
 

@@ -118,11 +118,11 @@ fn main() {
     for (name, s) in st.seconds.named() {
         println!("  {name:<13} {:.4} s/step", s / steps as f64);
     }
-    let (rows, nnz) = sim.multigrid_levels();
+    let (rows, nnz) = rsmps::bench::multigrid_levels(&sim);
     println!("multigrid levels: rows {rows:?}, entries {nnz:?}");
-    let mv = sim.matvec_rate(20);
-    let tr = rsmps::bandwidth::triad((mv.bytes / 24.0) as usize, 20);
-    let big = rsmps::bandwidth::triad(1 << 25, 5);
+    let mv = rsmps::bench::matvec_rate(&sim, 20);
+    let tr = rsmps::bench::triad((mv.bytes / 24.0) as usize, 20);
+    let big = rsmps::bench::triad(1 << 25, 5);
     println!(
         "matvec {:.1} GB/s ({:.1} MB, {:.3} ms); triad {:.1} GB/s at the same size, {:.1} GB/s at 768 MiB",
         mv.gigabytes_per_second(),
@@ -133,7 +133,7 @@ fn main() {
     );
     println!(
         "preconditioner application {:.3} ms (best of 20)",
-        sim.preconditioner_seconds(20) * 1e3
+        rsmps::bench::preconditioner_seconds(&mut sim, 20) * 1e3
     );
     // Fingerprint of the final state (FNV-1a over the bits of positions and pressures): equal
     // fingerprints mean bitwise equal results.

@@ -1,12 +1,12 @@
-//! Checkpoint and restart (SPEC §8): the state a simulation carries from one step to the next,
+//! Checkpoint and restart: the state a simulation carries from one step to the next,
 //! exported as a plain [`State`] and imported into a simulation built from the same particles,
 //! parameters, probes and motion, so that continuing gives bitwise the results of running
 //! straight through, for any thread count.
 //!
 //! What a step reads from the steps before it, and so what a `State` holds:
-//! - positions and velocities;
-//! - the pressure (`p^n` of the enclosed-body term) and the pressure equation's last solution,
-//!   unclamped (the warm start of the PCG);
+//! - the particle store's carried arrays ([`Particles::carried`]): positions and velocities; the
+//!   pressure (`p^n` of the enclosed-body term) and the pressure equation's last solution,
+//!   unclamped (the warm start of the PCG); number density and free-surface flags;
 //! - the storage order (particles are re-sorted by cell every [`REORDER_INTERVAL`] steps, and
 //!   every neighbour loop and reduction runs in storage order);
 //! - the step counter, which gives the time (`t = n Δt`), the motion (a pure function of `t`)
@@ -22,15 +22,16 @@
 //! wall positions are checked against the state's).
 //!
 //! [`REORDER_INTERVAL`]: crate::step::REORDER_INTERVAL
+//! [`Particles::carried`]: crate::particles::Particles::carried
 
 use crate::error::Error;
-use crate::particles::Kind;
-use crate::simulation::Simulation;
-use crate::step::{StepRecord, StepStats};
-use crate::Vector;
+use crate::particles::{Kind, Particles, Values};
+use crate::probes::ProbeSet;
+use crate::run_log::{RunLog, RunStats, StepRecord, StepStats};
+use crate::tank::Tank;
 
-/// The evolving state of a [`Simulation`], in storage order: row `i` is the particle
-/// `order[i]` of the caller's arrays.
+/// The evolving state of a [`Simulation`](crate::Simulation), in storage order: row `i` is the
+/// particle `order[i]` of the caller's arrays.
 #[derive(Debug, Clone, PartialEq)]
 pub struct State<const D: usize> {
     /// Δt, s, of the simulation it came from (checked on restore).
@@ -38,17 +39,8 @@ pub struct State<const D: usize> {
     pub step_count: u64,
     /// Storage index → index in the caller's arrays.
     pub order: Vec<u32>,
-    /// m, tank frame.
-    pub positions: Vec<Vector<D>>,
-    /// m/s, tank frame.
-    pub velocities: Vec<Vector<D>>,
-    /// Pa.
-    pub pressure: Vec<f64>,
-    /// Pa, the pressure equation's last solution, unclamped (0 where the particle was not an
-    /// unknown): the warm start.
-    pub solution: Vec<f64>,
-    pub number_density: Vec<f64>,
-    pub surface: Vec<bool>,
+    /// The carried per-particle arrays by name ([`Particles::carried`]'s names, in its order).
+    pub particles: Vec<(&'static str, Values<D>)>,
     /// s between probe samples (0: every step).
     pub probe_interval: f64,
     /// s, when the next probe sample is due.
@@ -66,125 +58,94 @@ pub struct State<const D: usize> {
     pub total_pcg_iterations: u64,
 }
 
-impl<const D: usize> Simulation<D> {
-    /// A copy of the evolving state (see the module docs).
-    pub fn checkpoint(&self) -> State<D> {
+/// The parts of a simulation a state is taken from.
+pub(crate) struct View<'a, const D: usize> {
+    pub time_step: f64,
+    pub particles: &'a Particles<D>,
+    pub probes: &'a ProbeSet<D>,
+    pub log: &'a RunLog,
+    pub step_count: u64,
+}
+
+/// The parts of a simulation a state is restored into.
+pub(crate) struct Parts<'a, const D: usize> {
+    pub time_step: f64,
+    pub tank: &'a Tank<D>,
+    pub particles: &'a mut Particles<D>,
+    pub probes: &'a mut ProbeSet<D>,
+    pub log: &'a mut RunLog,
+    pub step_count: &'a mut u64,
+}
+
+impl<const D: usize> State<D> {
+    /// The carried array `name`.
+    pub fn column(&self, name: &str) -> Option<&Values<D>> {
+        self.particles.iter().find(|c| c.0 == name).map(|c| &c.1)
+    }
+
+    pub fn column_mut(&mut self, name: &str) -> Option<&mut Values<D>> {
+        self.particles
+            .iter_mut()
+            .find(|c| c.0 == name)
+            .map(|c| &mut c.1)
+    }
+
+    /// A copy of the evolving state of `s` (see the module docs).
+    pub(crate) fn of(s: &View<'_, D>) -> Self {
+        let (p, probes, log) = (s.particles, s.probes, s.log);
         State {
-            time_step: self.params.time_step,
-            step_count: self.step_count,
-            order: self.order.clone(),
-            positions: self.positions.clone(),
-            velocities: self.velocities.clone(),
-            pressure: self.pressure.clone(),
-            solution: self.solution.clone(),
-            number_density: self.number_density.clone(),
-            surface: self.surface.clone(),
-            probe_interval: self.probes.interval,
-            probe_next: self.probes.next_due(),
-            probe_times: self.probes.times.clone(),
-            probe_values: self.probes.values.clone(),
-            probe_validity: self.probes.validity.clone(),
-            step_log: self.step_log.clone(),
-            last: self.last,
-            total_steps: self.stats.steps,
-            total_pcg_iterations: self.stats.pcg_iterations,
+            time_step: s.time_step,
+            step_count: s.step_count,
+            order: p.order.clone(),
+            particles: p
+                .carried()
+                .into_iter()
+                .map(|(name, c)| (name, c.to_values()))
+                .collect(),
+            probe_interval: probes.interval,
+            probe_next: probes.next_due(),
+            probe_times: probes.times.clone(),
+            probe_values: probes.values.clone(),
+            probe_validity: probes.validity.clone(),
+            step_log: log.records.clone(),
+            last: log.last,
+            total_steps: log.stats.steps,
+            total_pcg_iterations: log.stats.pcg_iterations,
         }
     }
 
-    /// Replaces the evolving state by `state`, a [`checkpoint`](Self::checkpoint) of a
-    /// simulation built from the same particles, parameters, probes and motion. The
-    /// simulation's own probes, motion and wall particles stay; its probe clock and buffers are
-    /// replaced. The phase timers of [`stats`](Self::stats) count from here.
-    pub fn restore(&mut self, state: State<D>) -> Result<(), Error> {
-        let n = self.len();
-        let bad = |m: String| Err(Error::InvalidInput(format!("checkpoint: {m}")));
-        if state.time_step.to_bits() != self.params.time_step.to_bits() {
-            return bad(format!(
-                "time step {} s differs from this simulation's {} s",
-                state.time_step, self.params.time_step
-            ));
-        }
-        let lens = [
-            ("order", state.order.len()),
-            ("positions", state.positions.len()),
-            ("velocities", state.velocities.len()),
-            ("pressure", state.pressure.len()),
-            ("solution", state.solution.len()),
-            ("number_density", state.number_density.len()),
-            ("free_surface", state.surface.len()),
-        ];
-        for (name, len) in lens {
-            if len != n {
-                return bad(format!("{name} has {len} particles, this simulation {n}"));
-            }
-        }
-        let mut inverse = vec![u32::MAX; n];
-        for (i, &c) in state.order.iter().enumerate() {
-            if c as usize >= n || inverse[c as usize] != u32::MAX {
-                return bad(format!("order is not a permutation (entry {i} = {c})"));
-            }
-            inverse[c as usize] = i as u32;
-        }
-        let m = self.probes.probes.len();
-        let k = state.probe_times.len();
-        if state.probe_values.len() != k * m || state.probe_validity.len() != k * m {
-            return bad(format!(
-                "{k} pending probe samples need {} values for {m} probes, got {} and {}",
-                k * m,
-                state.probe_values.len(),
-                state.probe_validity.len()
-            ));
-        }
-        let clock_ok = state.probe_interval.is_finite()
-            && state.probe_interval >= 0.0
-            && state.probe_next.is_finite();
-        if !clock_ok {
-            return bad(format!(
-                "probe interval {} and next sample time {} must be finite, the interval ≥ 0",
-                state.probe_interval, state.probe_next
-            ));
-        }
-        if let Some(i) = (0..n).find(|&i| {
-            let (x, u) = (&state.positions[i], &state.velocities[i]);
-            x.iter()
-                .chain(u.iter())
-                .chain(
-                    [
-                        state.pressure[i],
-                        state.solution[i],
-                        state.number_density[i],
-                    ]
-                    .iter(),
-                )
-                .any(|v| !v.is_finite())
-        }) {
-            return bad(format!(
-                "particle {} has a non-finite value",
-                state.order[i]
-            ));
-        }
+    /// Replaces the evolving state of `s` by this one, a state of a simulation built from the
+    /// same particles, parameters, probes and motion. The simulation's own probes, motion and
+    /// wall particles stay; its probe clock and buffers are replaced. The phase timers of the
+    /// run totals count from here.
+    pub(crate) fn restore(self, s: Parts<'_, D>) -> Result<(), Error> {
+        let inverse = self.check(&s)?;
+        let p = s.particles;
         // Walls and dummies do not move: the state must hold this simulation's exactly.
-        let kind = self.kind();
-        let fixed = self.in_caller_order(&self.positions);
-        for (i, &c) in state.order.iter().enumerate() {
+        let kind = p.in_caller_order(&p.kind);
+        let fixed = p.in_caller_order(&p.positions);
+        let Some(Values::Vectors(positions)) = self.column("positions") else {
+            unreachable!("checked: positions are vectors");
+        };
+        for (i, &c) in self.order.iter().enumerate() {
             let c = c as usize;
-            if matches!(kind[c], Kind::Wall | Kind::Dummy) && fixed[c] != state.positions[i] {
+            if matches!(kind[c], Kind::Wall | Kind::Dummy) && fixed[c] != positions[i] {
                 return bad(format!(
                     "{:?} particle {c} is at {:?}, in this simulation at {:?}: not the same tank",
                     kind[c],
-                    state.positions[i].as_slice(),
+                    positions[i].as_slice(),
                     fixed[c].as_slice()
                 ));
             }
         }
         // Each dummy's wall partner, in caller indices, then in the state's storage order.
-        let mut wall_of = vec![u32::MAX; n];
-        for (i, &w) in self.wall_of.iter().enumerate() {
+        let mut wall_of = vec![u32::MAX; p.len()];
+        for (i, &w) in p.wall_of.iter().enumerate() {
             if w != u32::MAX {
-                wall_of[self.order[i] as usize] = self.order[w as usize];
+                wall_of[p.order[i] as usize] = p.order[w as usize];
             }
         }
-        self.wall_of = state
+        p.wall_of = self
             .order
             .iter()
             .map(|&c| match wall_of[c as usize] {
@@ -193,42 +154,111 @@ impl<const D: usize> Simulation<D> {
             })
             .collect();
         // The fluid particles of the state outside the domain are those it had spilled.
-        let (lo, hi) = (self.domain_min, self.domain_max);
-        let outside = |x: &crate::Vector<D>| (0..D).any(|d| x[d] < lo[d] || x[d] > hi[d]);
-        self.kind = state
+        p.kind = self
             .order
             .iter()
-            .zip(&state.positions)
+            .zip(positions)
             .map(|(&c, x)| match kind[c as usize] {
-                Kind::Fluid | Kind::Spilled if outside(x) => Kind::Spilled,
+                Kind::Fluid | Kind::Spilled if s.tank.outside(x) => Kind::Spilled,
                 Kind::Spilled => Kind::Fluid,
                 k => k,
             })
             .collect();
-        self.spilled = self.kind.iter().filter(|&&k| k == Kind::Spilled).count();
-        self.order = state.order;
-        self.positions = state.positions;
-        self.velocities = state.velocities;
-        self.pressure = state.pressure;
-        self.solution = state.solution;
-        self.number_density = state.number_density;
-        self.surface = state.surface;
-        self.step_count = state.step_count;
-        self.probes
-            .set_clock(state.probe_interval, state.probe_next);
-        self.probes.times = state.probe_times;
-        self.probes.values = state.probe_values;
-        self.probes.validity = state.probe_validity;
-        self.step_log = state.step_log;
-        self.last = StepStats {
+        p.spilled = p.kind.iter().filter(|&&k| k == Kind::Spilled).count();
+        p.order = self.order;
+        let mut columns = self.particles;
+        for (name, column) in p.carried_mut() {
+            let k = columns.iter().position(|c| c.0 == name).expect("checked");
+            column
+                .set(columns.swap_remove(k).1)
+                .expect("checked: the same type");
+        }
+        *s.step_count = self.step_count;
+        s.probes.set_clock(self.probe_interval, self.probe_next);
+        s.probes.times = self.probe_times;
+        s.probes.values = self.probe_values;
+        s.probes.validity = self.probe_validity;
+        s.log.records = self.step_log;
+        s.log.last = StepStats {
             seconds: Default::default(),
-            ..state.last
+            ..self.last
         };
-        self.stats = crate::simulation::RunStats {
-            steps: state.total_steps,
-            pcg_iterations: state.total_pcg_iterations,
+        s.log.stats = RunStats {
+            steps: self.total_steps,
+            pcg_iterations: self.total_pcg_iterations,
             seconds: Default::default(),
         };
         Ok(())
     }
+
+    /// Checks that the state fits the simulation `s`: its time step, the length and finiteness
+    /// of every array, its order a permutation, its probe samples. Returns the order's inverse
+    /// (caller index → storage index).
+    fn check(&self, s: &Parts<'_, D>) -> Result<Vec<u32>, Error> {
+        let n = s.particles.len();
+        if self.time_step.to_bits() != s.time_step.to_bits() {
+            return bad(format!(
+                "time step {} s differs from this simulation's {} s",
+                self.time_step, s.time_step
+            ));
+        }
+        if self.order.len() != n {
+            return bad(format!(
+                "order has {} particles, this simulation {n}",
+                self.order.len()
+            ));
+        }
+        for (name, column) in s.particles.carried() {
+            let Some(c) = self.column(name) else {
+                return bad(format!("{name} is missing"));
+            };
+            if !column.holds(c) {
+                return bad(format!("{name} holds values of another type"));
+            }
+            if c.len() != n {
+                return bad(format!(
+                    "{name} has {} particles, this simulation {n}",
+                    c.len()
+                ));
+            }
+        }
+        if self.particles.len() != s.particles.carried().len() {
+            let names: Vec<_> = self.particles.iter().map(|c| c.0).collect();
+            return bad(format!("the arrays {names:?} are not this simulation's"));
+        }
+        let mut inverse = vec![u32::MAX; n];
+        for (i, &c) in self.order.iter().enumerate() {
+            if c as usize >= n || inverse[c as usize] != u32::MAX {
+                return bad(format!("order is not a permutation (entry {i} = {c})"));
+            }
+            inverse[c as usize] = i as u32;
+        }
+        let m = s.probes.probes.len();
+        let k = self.probe_times.len();
+        if self.probe_values.len() != k * m || self.probe_validity.len() != k * m {
+            return bad(format!(
+                "{k} pending probe samples need {} values for {m} probes, got {} and {}",
+                k * m,
+                self.probe_values.len(),
+                self.probe_validity.len()
+            ));
+        }
+        let clock_ok = self.probe_interval.is_finite()
+            && self.probe_interval >= 0.0
+            && self.probe_next.is_finite();
+        if !clock_ok {
+            return bad(format!(
+                "probe interval {} and next sample time {} must be finite, the interval ≥ 0",
+                self.probe_interval, self.probe_next
+            ));
+        }
+        if let Some(i) = (0..n).find(|&i| self.particles.iter().any(|c| !c.1.is_finite(i))) {
+            return bad(format!("particle {} has a non-finite value", self.order[i]));
+        }
+        Ok(inverse)
+    }
+}
+
+fn bad<T>(m: String) -> Result<T, Error> {
+    Err(Error::InvalidInput(format!("checkpoint: {m}")))
 }

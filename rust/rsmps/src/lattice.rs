@@ -1,4 +1,5 @@
-//! Full-lattice constants: the reference number density `n0` and the Laplacian's `λ`.
+//! Full-lattice constants: the reference number density `n0` and the Laplacian's `λ`, and a
+//! simulation's set of them.
 //!
 //! Also the one dimension-generic helper for walking integer offsets in `D` dimensions.
 
@@ -20,6 +21,33 @@ pub fn for_each_offset<const D: usize>(m: i64, mut f: impl FnMut([i64; D])) {
                 break;
             }
             k[axis] = -m;
+        }
+    }
+}
+
+/// The reference constants of a simulation's full lattice, one per radius of its parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Constants {
+    /// `n0` at the number-density radius (source term and free surface).
+    pub n0: f64,
+    /// `n0` at the gradient radius.
+    pub n0_gradient: f64,
+    /// `n0` and `λ` (m²) at the Laplacian radius.
+    pub n0_laplacian: f64,
+    pub lambda: f64,
+}
+
+impl Constants {
+    pub fn of<const D: usize>(params: &crate::Params<D>) -> Self {
+        let l0 = params.spacing;
+        let nd = LatticeConstants::full::<D>(l0, params.re_number_density * l0);
+        let gr = LatticeConstants::full::<D>(l0, params.re_gradient * l0);
+        let lap = LatticeConstants::full::<D>(l0, params.re_laplacian * l0);
+        Constants {
+            n0: nd.n0,
+            n0_gradient: gr.n0,
+            n0_laplacian: lap.n0,
+            lambda: lap.lambda,
         }
     }
 }

@@ -11,7 +11,7 @@
 // Loops over the `D` axes index several arrays at once; indices read clearer than zips.
 #![allow(clippy::needless_range_loop)]
 
-pub mod bandwidth;
+pub mod bench;
 pub mod checkpoint;
 pub mod collision;
 pub mod config;
@@ -30,12 +30,15 @@ pub mod parallel;
 pub mod particles;
 pub mod pressure;
 pub mod probes;
+pub mod run_log;
 pub mod simulation;
 pub mod spill;
 pub mod step;
+pub mod tank;
 #[cfg(test)]
 mod test_rng;
 pub mod wall_guard;
+pub mod workspace;
 
 pub use checkpoint::State;
 pub use config::{GradientModel, Params, PreconditionerKind};

@@ -1,127 +1,44 @@
-//! The simulation state: particles, workspaces, clock, probes and statistics.
+//! The simulation: its owned parts and its API. The parts are the parameters and their lattice
+//! constants, the tank, the motion, the particle store, the step's workspace, the probes and the
+//! run log; the step ([`crate::step`]) and the checkpoint ([`crate::checkpoint`]) borrow the
+//! parts they need.
 
+use crate::checkpoint::{self, State};
 use crate::config::{Params, PreconditionerKind};
 use crate::error::Error;
 use crate::grid::CellGrid;
-use crate::lattice::LatticeConstants;
-use crate::linalg::multigrid::{Multigrid, MultigridParams};
-use crate::linalg::pcg::{Jacobi, Pcg};
+use crate::lattice::Constants;
 use crate::motion::{Dof, Kinematics, Motion};
-use crate::neighbors::NeighborList;
-use crate::particles::Kind;
-use crate::pressure::PressureSystem;
+use crate::particles::{Kind, Particles};
 use crate::probes::{ElevationProbe, ForceProbe, PressureProbe, Probe, ProbeSet};
-use crate::step::{PhaseTimes, StepRecord, StepStats};
+use crate::run_log::{RunLog, RunStats, StepRecord, StepStats};
+use crate::step;
+use crate::tank::Tank;
+use crate::workspace::Workspace;
 use crate::Vector;
-
-/// Reference constants of the full lattice, one per radius.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Constants {
-    /// `n0` at the number-density radius (source term and free surface).
-    pub n0: f64,
-    /// `n0` at the gradient radius.
-    pub n0_gradient: f64,
-    /// `n0` and `λ` (m²) at the Laplacian radius.
-    pub n0_laplacian: f64,
-    pub lambda: f64,
-}
-
-/// Totals over the run.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct RunStats {
-    pub steps: u64,
-    pub pcg_iterations: u64,
-    pub seconds: PhaseTimes,
-}
 
 /// An MPS simulation in `D` dimensions, in the tank frame.
 pub struct Simulation<const D: usize> {
-    pub(crate) params: Params<D>,
-    pub(crate) positions: Vec<Vector<D>>,
-    pub(crate) velocities: Vec<Vector<D>>,
-    pub(crate) kind: Vec<Kind>,
-    pub(crate) pressure: Vec<f64>,
-    /// The pressure equation's last solution at each particle, Pa, unclamped (0 where the
-    /// particle was not an unknown): the next solve's warm start (see `step`).
-    pub(crate) solution: Vec<f64>,
-    pub(crate) number_density: Vec<f64>,
-    /// Velocity divergence of u* at fluid and wall particles, 1/s (the PPE's source), step
-    /// scratch.
-    pub(crate) divergence: Vec<f64>,
-    /// Neighbours carrying a pressure within the Laplacian radius at `r*`: all, those after the
-    /// particle and those within the preconditioner's kept radius (step scratch: the bounds on
-    /// the row lengths of the pressure equation's two forms).
-    pub(crate) pressure_neighbors: Vec<[u32; 3]>,
-    pub(crate) surface: Vec<bool>,
-    /// For each dummy particle the wall particle whose pressure it carries (`u32::MAX` for
-    /// fluid and wall particles, and for a dummy with no wall particle near it).
-    pub(crate) wall_of: Vec<u32>,
-    /// Per grid cell: whether a wall or dummy particle lies in it or next to it (walls and
-    /// dummies are at rest in the tank frame, so this is set once). Fluid particles in the
-    /// other cells have no solid neighbour, which the wall guard skips.
-    pub(crate) near_solid: Vec<bool>,
-    /// Internal index → index in the caller's arrays: particles are kept sorted by cell (for
-    /// cache locality) and every accessor returns the caller's order.
-    pub(crate) order: Vec<u32>,
-    /// Scratch of [`Simulation::reorder`].
-    reorder_done: Vec<bool>,
-    reorder_inverse: Vec<u32>,
-    pub(crate) domain_min: Vector<D>,
-    pub(crate) domain_max: Vector<D>,
-    /// Fluid particles spilled over an open tank's walls so far (see [`Simulation::spill`]).
-    pub(crate) spilled: usize,
-    pub(crate) constants: Constants,
-    pub(crate) grid: CellGrid<D>,
-    pub(crate) neighbors: NeighborList,
-    pub(crate) work_vec: Vec<Vector<D>>,
-    pub(crate) system: PressureSystem<D>,
-    pub(crate) pcg: Pcg,
-    pub(crate) jacobi: Jacobi,
-    pub(crate) multigrid: Multigrid<D>,
-    pub(crate) probes: ProbeSet<D>,
-    pub(crate) motion: Motion,
-    pub(crate) step_count: u64,
-    pub(crate) last: StepStats,
-    /// One record per step not yet taken by the caller.
-    pub(crate) step_log: Vec<StepRecord>,
-    pub(crate) stats: RunStats,
-}
-
-/// `v[k] = old v[perm[k]]` for every `k`, in place by following the permutation's cycles
-/// (`done` is scratch of `v.len()`).
-fn permute<T: Copy>(v: &mut [T], perm: &[u32], done: &mut [bool]) {
-    assert!(
-        v.len() == perm.len() && done.len() == perm.len(),
-        "permute: lengths"
-    );
-    done.iter_mut().for_each(|d| *d = false);
-    for start in 0..v.len() {
-        if done[start] {
-            continue;
-        }
-        let first = v[start];
-        let mut j = start;
-        loop {
-            done[j] = true;
-            let k = perm[j] as usize;
-            if k == start {
-                v[j] = first;
-                break;
-            }
-            v[j] = v[k];
-            j = k;
-        }
-    }
+    params: Params<D>,
+    constants: Constants,
+    tank: Tank<D>,
+    motion: Motion,
+    particles: Particles<D>,
+    work: Workspace<D>,
+    probes: ProbeSet<D>,
+    log: RunLog,
+    /// Steps taken: the time is `step_count · Δt`.
+    step_count: u64,
 }
 
 /// The nearest wall particle of every dummy (ties to the lower index). Walls and dummies are at
 /// rest in the tank frame, so this is computed once.
 fn nearest_walls<const D: usize>(
     grid: &CellGrid<D>,
-    positions: &[Vector<D>],
-    kind: &[Kind],
+    particles: &Particles<D>,
     params: &Params<D>,
 ) -> Vec<u32> {
+    let (positions, kind) = (&particles.positions, &particles.kind);
     use rayon::prelude::*;
     let l0 = params.spacing;
     let reach_m = (params.re_number_density * (D as f64).sqrt() + 1.0) * l0;
@@ -179,80 +96,43 @@ impl<const D: usize> Simulation<D> {
                 domain_min.as_slice()
             )));
         }
+        let mut tank = Tank::new(domain_min, domain_max, params.spill_height);
         for (i, (x, u)) in positions.iter().zip(&velocities).enumerate() {
             if x.iter().chain(u.iter()).any(|v| !v.is_finite()) {
                 return Err(Error::InvalidInput(format!(
                     "particle {i} has a non-finite value"
                 )));
             }
-            if (0..D).any(|d| x[d] < domain_min[d] || x[d] > domain_max[d]) {
+            if tank.outside(x) {
                 return Err(Error::InvalidInput(format!(
                     "particle {i} at {:?} lies outside the domain",
                     x.as_slice()
                 )));
             }
         }
-        let l0 = params.spacing;
-        let nd = LatticeConstants::full::<D>(l0, params.re_number_density * l0);
-        let gr = LatticeConstants::full::<D>(l0, params.re_gradient * l0);
-        let lap = LatticeConstants::full::<D>(l0, params.re_laplacian * l0);
-        let constants = Constants {
-            n0: nd.n0,
-            n0_gradient: gr.n0,
-            n0_laplacian: lap.n0,
-            lambda: lap.lambda,
-        };
         let radius = params.max_radius();
-        let mut grid = CellGrid::new(
-            domain_min,
-            crate::spill::grid_top(domain_max, radius),
-            radius,
-        );
-        let mut neighbors = NeighborList::default();
-        grid.build(&positions)
+        let mut grid = CellGrid::new(domain_min, tank.grid_top(radius), radius);
+        let mut particles = Particles::new(positions, velocities, kind);
+        grid.build(&particles.positions)
             .expect("particles were checked to lie inside the domain");
-        neighbors.build(&grid, &positions, radius, |i| !kind[i].has_pressure());
-        let wall_of = nearest_walls(&grid, &positions, &kind, &params);
-        let mut near_solid = Vec::new();
-        grid.mark_near(|j| kind[j] != Kind::Fluid, &mut near_solid);
-        let multigrid = Multigrid::new(MultigridParams::default());
-        let mut sim = Simulation {
+        particles.wall_of = nearest_walls(&grid, &particles, &params);
+        tank.mark_solid(&grid, &particles.kind);
+        let mut work = Workspace::new(grid, n);
+        step::find_neighbors(&params, 0, &mut particles, &mut work)
+            .expect("particles were checked to lie inside the domain");
+        let constants = Constants::of(&params);
+        step::update_surface(&params, &constants, &mut particles, &mut work);
+        Ok(Simulation {
             params,
-            velocities,
-            kind,
-            pressure: vec![0.0; n],
-            solution: vec![0.0; n],
-            number_density: vec![0.0; n],
-            divergence: vec![0.0; n],
-            pressure_neighbors: vec![[0; 3]; n],
-            surface: vec![false; n],
-            wall_of,
-            near_solid,
-            order: (0..n as u32).collect(),
-            reorder_done: Vec::new(),
-            reorder_inverse: Vec::new(),
-            domain_min,
-            domain_max,
-            spilled: 0,
             constants,
-            grid,
-            neighbors,
-            work_vec: vec![Vector::<D>::zeros(); n],
-            system: PressureSystem::default(),
-            pcg: Pcg::default(),
-            jacobi: Jacobi::default(),
-            multigrid,
-            probes: ProbeSet::default(),
+            tank,
             motion: Motion::default(),
+            particles,
+            work,
+            probes: ProbeSet::default(),
+            log: RunLog::default(),
             step_count: 0,
-            last: StepStats::default(),
-            step_log: Vec::new(),
-            stats: RunStats::default(),
-            positions,
-        };
-        sim.reorder();
-        sim.update_surface();
-        Ok(sim)
+        })
     }
 
     pub fn params(&self) -> &Params<D> {
@@ -273,84 +153,70 @@ impl<const D: usize> Simulation<D> {
     }
 
     pub fn len(&self) -> usize {
-        self.positions.len()
+        self.particles.len()
     }
 
     pub fn is_empty(&self) -> bool {
-        self.positions.is_empty()
+        self.particles.is_empty()
     }
 
     /// Positions, m, in the order the particles were given.
     pub fn positions(&self) -> Vec<Vector<D>> {
-        self.in_caller_order(&self.positions)
+        self.particles.in_caller_order(&self.particles.positions)
     }
 
     pub fn velocities(&self) -> Vec<Vector<D>> {
-        self.in_caller_order(&self.velocities)
+        self.particles.in_caller_order(&self.particles.velocities)
     }
 
     pub fn kind(&self) -> Vec<Kind> {
-        self.in_caller_order(&self.kind)
+        self.particles.in_caller_order(&self.particles.kind)
     }
 
     /// Pressure, Pa (0 for surface particles; a dummy carries its wall particle's).
     pub fn pressure(&self) -> Vec<f64> {
-        self.in_caller_order(&self.pressure)
+        self.particles.in_caller_order(&self.particles.pressure)
     }
 
     pub fn number_density(&self) -> Vec<f64> {
-        self.in_caller_order(&self.number_density)
+        self.particles
+            .in_caller_order(&self.particles.number_density)
     }
 
     pub fn free_surface(&self) -> Vec<bool> {
-        self.in_caller_order(&self.surface)
+        self.particles.in_caller_order(&self.particles.surface)
     }
 
-    pub(crate) fn in_caller_order<T: Copy>(&self, internal: &[T]) -> Vec<T> {
-        let mut out = internal.to_vec();
-        for (i, &o) in self.order.iter().enumerate() {
-            out[o as usize] = internal[i];
-        }
-        out
+    /// Fluid particles spilled over an open tank's walls so far (see [`crate::spill`]).
+    pub fn spilled(&self) -> usize {
+        self.particles.spilled
     }
 
-    /// Sorts the particles by cell of the grid (for locality of every neighbour loop). Leaves
-    /// the order alone if a particle is outside the grid (the next step reports it). Permutes
-    /// in place, cycle by cycle, with scratch kept between calls: no allocation once warm.
-    pub(crate) fn reorder(&mut self) {
-        if self.grid.build(&self.positions).is_err() {
-            return;
-        }
-        let perm = self.grid.cell_order();
-        let n = perm.len();
-        let (done, inverse) = (&mut self.reorder_done, &mut self.reorder_inverse);
-        inverse.resize(n, 0);
-        for (new, &old) in perm.iter().enumerate() {
-            inverse[old as usize] = new as u32;
-        }
-        done.resize(n, false);
-        permute(&mut self.positions, perm, done);
-        permute(&mut self.velocities, perm, done);
-        permute(&mut self.kind, perm, done);
-        permute(&mut self.pressure, perm, done);
-        permute(&mut self.solution, perm, done);
-        permute(&mut self.number_density, perm, done);
-        permute(&mut self.surface, perm, done);
-        permute(&mut self.order, perm, done);
-        permute(&mut self.wall_of, perm, done);
-        for w in &mut self.wall_of {
-            if *w != u32::MAX {
-                *w = inverse[*w as usize];
-            }
-        }
+    /// The particle store, in storage order.
+    pub fn particles(&self) -> &Particles<D> {
+        &self.particles
+    }
+
+    pub fn tank(&self) -> &Tank<D> {
+        &self.tank
+    }
+
+    /// The last step's workspace: its neighbour lists, pressure system and preconditioners.
+    pub fn workspace(&self) -> &Workspace<D> {
+        &self.work
+    }
+
+    /// The workspace, to run its preconditioner on the last step's system (for benchmarks).
+    pub fn workspace_mut(&mut self) -> &mut Workspace<D> {
+        &mut self.work
     }
 
     pub fn last_step(&self) -> &StepStats {
-        &self.last
+        &self.log.last
     }
 
     pub fn stats(&self) -> &RunStats {
-        &self.stats
+        &self.log.stats
     }
 
     pub fn preconditioner(&self) -> PreconditionerKind {
@@ -364,7 +230,7 @@ impl<const D: usize> Simulation<D> {
         normal: Vector<D>,
         radius: f64,
     ) -> Result<usize, Error> {
-        if (0..D).any(|d| position[d] < self.domain_min[d] || position[d] > self.domain_max[d]) {
+        if (0..D).any(|d| position[d] < self.tank.min[d] || position[d] > self.tank.max[d]) {
             return Err(Error::InvalidInput(format!(
                 "probe position {:?} lies outside the domain",
                 position.as_slice()
@@ -408,9 +274,10 @@ impl<const D: usize> Simulation<D> {
         }
         let near = |x: &Vector<D>| (0..D - 1).all(|d| (x[d] - line[d]).abs() <= 0.5 * l0);
         let floor = self
+            .particles
             .positions
             .iter()
-            .zip(&self.kind)
+            .zip(&self.particles.kind)
             .filter(|(x, k)| **k == Kind::Wall && near(x))
             .map(|(x, _)| x[D - 1])
             .fold(f64::INFINITY, f64::min);
@@ -424,7 +291,7 @@ impl<const D: usize> Simulation<D> {
             base[d] = line[d];
         }
         base[D - 1] = floor + l0;
-        let top = self.domain_max[D - 1];
+        let top = self.tank.max[D - 1];
         self.push_probe(Probe::Elevation(ElevationProbe::new(base, radius, top, l0)))
     }
 
@@ -437,9 +304,10 @@ impl<const D: usize> Simulation<D> {
             )));
         }
         let walls = self
+            .particles
             .positions
             .iter()
-            .zip(&self.kind)
+            .zip(&self.particles.kind)
             .filter(|(_, k)| **k == Kind::Wall);
         let coords = walls.map(|(x, _)| x[axis]);
         let plane = if side < 0 {
@@ -534,7 +402,7 @@ impl<const D: usize> Simulation<D> {
 
     /// Takes the per-step records of the steps done since the last call (oldest first).
     pub fn take_step_log(&mut self) -> Vec<StepRecord> {
-        self.step_log.drain(..).collect()
+        self.log.records.drain(..).collect()
     }
 
     /// Steps until the simulated time reaches `t` (to within half a step), calling
@@ -555,72 +423,103 @@ impl<const D: usize> Simulation<D> {
         })
     }
 
-    /// Rows of each multigrid level and stored entries of each matrix (level 0: the pressure
-    /// matrix) at the last step.
-    pub fn multigrid_levels(&self) -> (Vec<usize>, Vec<usize>) {
-        let mut nnz = vec![self.system.matrix.rows.nnz()];
-        nnz.extend(self.multigrid.coarse_nnz());
-        (self.multigrid.level_sizes(), nnz)
+    /// Advances one time step `Δt`.
+    pub fn step(&mut self) -> Result<&StepStats, Error> {
+        // Run on a pool thread, so that the many short parallel loops of a step fork from inside
+        // the pool instead of each being injected from outside (which costs a thread hand-off).
+        rayon::scope(|_| self.step_in_pool())?;
+        Ok(&self.log.last)
     }
 
-    /// Rate of the PCG's product `y = A x` with the pressure matrix of the last step, by its
-    /// upper triangle (best of `repeats`; an empty rate before the first step), for the
-    /// benchmark's roofline.
-    pub fn matvec_rate(&self, repeats: usize) -> crate::bandwidth::Rate {
-        crate::bandwidth::matvec(&self.system.matrix.upper, repeats)
+    fn step_in_pool(&mut self) -> Result<(), Error> {
+        step::step(step::Parts {
+            params: &self.params,
+            constants: &self.constants,
+            tank: &self.tank,
+            motion: &self.motion,
+            particles: &mut self.particles,
+            work: &mut self.work,
+            probes: &mut self.probes,
+            log: &mut self.log,
+            step_count: &mut self.step_count,
+        })
     }
 
-    /// Seconds of one application of the preconditioner to the last step's right-hand side
-    /// (best of `repeats`; 0 before the first step), for the benchmark's breakdown of a PCG
-    /// iteration.
-    pub fn preconditioner_seconds(&mut self, repeats: usize) -> f64 {
-        let sys = &self.system;
-        if sys.n() == 0 {
-            return 0.0;
-        }
-        let m = chosen(
-            self.params.preconditioner,
-            &mut self.jacobi,
-            &mut self.multigrid,
-        );
-        let mut z = vec![0.0; sys.n()];
-        crate::bandwidth::best(repeats, || m.apply(&sys.matrix, &sys.rhs, &mut z))
-    }
-
-    pub(crate) fn setup_preconditioner(&mut self) {
-        let sys = &self.system;
-        match self.params.preconditioner {
-            PreconditionerKind::Jacobi => self.jacobi.setup(&sys.matrix),
-            PreconditionerKind::Multigrid => {
-                self.multigrid
-                    .setup(&sys.matrix, &sys.coords, self.params.re_laplacian)
-            }
+    fn checkpoint_parts(&mut self) -> checkpoint::Parts<'_, D> {
+        checkpoint::Parts {
+            time_step: self.params.time_step,
+            tank: &self.tank,
+            particles: &mut self.particles,
+            probes: &mut self.probes,
+            log: &mut self.log,
+            step_count: &mut self.step_count,
         }
     }
 
-    pub(crate) fn preconditioned_solve(
-        &mut self,
-    ) -> Result<crate::linalg::PcgInfo, crate::linalg::PcgError> {
-        let sys = &mut self.system;
-        let m = chosen(
-            self.params.preconditioner,
-            &mut self.jacobi,
-            &mut self.multigrid,
-        );
-        self.pcg
-            .solve(&sys.matrix, &sys.rhs, &mut sys.x, m, self.params.pcg)
+    /// A copy of the evolving state (see [`crate::checkpoint`]).
+    pub fn checkpoint(&self) -> State<D> {
+        State::of(&checkpoint::View {
+            time_step: self.params.time_step,
+            particles: &self.particles,
+            probes: &self.probes,
+            log: &self.log,
+            step_count: self.step_count,
+        })
+    }
+
+    /// Replaces the evolving state by `state`, a [`checkpoint`](Self::checkpoint) of a
+    /// simulation built from the same particles, parameters, probes and motion. The
+    /// simulation's own probes, motion and wall particles stay; its probe clock and buffers are
+    /// replaced. The phase timers of [`stats`](Self::stats) count from here. On an error the
+    /// simulation is unchanged.
+    pub fn restore(&mut self, state: State<D>) -> Result<(), Error> {
+        state.restore(self.checkpoint_parts())
     }
 }
 
-/// The preconditioner `kind` names, of the two the simulation keeps (borrowed apart from the
-/// rest of it, so that the system can be borrowed beside).
-fn chosen<'a, const D: usize>(
-    kind: PreconditionerKind,
-    jacobi: &'a mut Jacobi,
-    multigrid: &'a mut Multigrid<D>,
-) -> &'a mut dyn crate::linalg::Preconditioner {
-    match kind {
-        PreconditionerKind::Jacobi => jacobi,
-        PreconditionerKind::Multigrid => multigrid,
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Before the first step the number density and the free-surface flags are those of the
+    /// particles as given, whatever the order they were given in (the neighbour lists they come
+    /// from are built after the particles' re-sort by cell): `n0` inside a block of fluid on the
+    /// lattice, its edge the free surface.
+    #[test]
+    fn number_density_before_the_first_step_is_the_lattices() {
+        let (l0, m) = (0.01, 20usize);
+        // The block's nodes in a scrambled order (7 is prime to m²).
+        let node = |k: usize| {
+            let j = (7 * k) % (m * m);
+            Vector::<2>::new((j % m) as f64 * l0, (j / m) as f64 * l0)
+        };
+        let pos: Vec<Vector<2>> = (0..m * m).map(node).collect();
+        let n = pos.len();
+        let params = Params::new(l0, 1e-4, Vector::<2>::new(0.0, -9.81));
+        let (lo, hi) = (Vector::<2>::repeat(-0.1), Vector::<2>::repeat(0.3));
+        let vel = vec![Vector::<2>::zeros(); n];
+        let sim = Simulation::new(params, pos.clone(), vel, vec![Kind::Fluid; n], lo, hi).unwrap();
+        let (nd, surface, n0) = (sim.number_density(), sim.free_surface(), sim.constants().n0);
+        let inset = |x: &Vector<2>| x.iter().map(|v| (v / l0).round() as usize).min().unwrap();
+        let outset = |x: &Vector<2>| {
+            x.iter()
+                .map(|v| m - 1 - (v / l0).round() as usize)
+                .min()
+                .unwrap()
+        };
+        for (k, x) in pos.iter().enumerate() {
+            let edge = inset(x).min(outset(x));
+            if edge >= 3 {
+                assert!(
+                    (nd[k] - n0).abs() <= 1e-12 * n0,
+                    "particle {k}: {} against {n0}",
+                    nd[k]
+                );
+                assert!(!surface[k], "particle {k} inside");
+            }
+            if edge == 0 {
+                assert!(surface[k], "particle {k} on the edge");
+            }
+        }
     }
 }

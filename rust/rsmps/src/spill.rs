@@ -4,77 +4,55 @@
 //! at the end of a step (looked for when the end-of-step check finds a particle out of
 //! bounds) has gone over them. It becomes [`Kind::Spilled`] and waits at rest,
 //! without a pressure, at a point above the domain that no particle of the flow comes near,
-//! inside the cell grid (which reaches two cells above the domain for it): it has no neighbour
+//! inside the cell grid (which reaches two cells above the domain for it, `Tank::grid_top`): it has no neighbour
 //! list and is in none, so every operator, probe and snapshot leaves it out. Every other exit
 //! (through a wall or the floor, or from a closed tank) stays an error of the end-of-step check.
 
-use crate::particles::Kind;
-use crate::simulation::Simulation;
+use crate::config::Params;
+use crate::particles::{Kind, Particles};
+use crate::tank::Tank;
 use crate::Vector;
 use rayon::prelude::*;
 
-/// The cell grid's upper corner: the domain's, raised on the last axis by two cells, where
-/// spilled particles are parked (see [`Simulation::park`]).
-pub(crate) fn grid_top<const D: usize>(mut domain_max: Vector<D>, radius: f64) -> Vector<D> {
-    domain_max[D - 1] += 2.0 * radius;
-    domain_max
-}
-
-impl<const D: usize> Simulation<D> {
-    /// Where spilled particles wait: above the middle of the domain's top, 1.5 neighbour radii
-    /// out of it, so that no particle of the flow (which stays in the domain) has them for
-    /// neighbours, and inside the cell grid, so that the grid holds every particle.
-    pub(crate) fn park(&self) -> Vector<D> {
-        let mut x = (self.domain_min + self.domain_max) * 0.5;
-        x[D - 1] = self.domain_max[D - 1] + 1.5 * self.params.max_radius();
-        x
+/// Takes out of the flow every fluid particle that has left the domain above the walls' height
+/// (`Params::spill_height`): an open tank's splash that went over them. It becomes
+/// [`Kind::Spilled`], at rest at [`Tank::park`], without a pressure; every operator leaves it
+/// out (it has no neighbour list and no particle of the flow comes near it). Particles are
+/// taken in index order, so the result is the same for any thread count. Returns how many it
+/// took.
+pub(crate) fn take<const D: usize>(prm: &Params<D>, tank: &Tank<D>, p: &mut Particles<D>) -> usize {
+    let h = tank.spill_height;
+    if h == f64::INFINITY {
+        return 0;
     }
-
-    /// Fluid particles spilled over an open tank's walls so far.
-    pub fn spilled(&self) -> usize {
-        self.spilled
+    let (kind, positions) = (&p.kind, &p.positions);
+    let gone: Vec<usize> = (0..positions.len())
+        .into_par_iter()
+        .with_min_len(crate::parallel::CHUNK)
+        .filter(|&i| {
+            let x = &positions[i];
+            kind[i] == Kind::Fluid
+                && x[D - 1] > h
+                && x.iter().all(|v| v.is_finite())
+                && tank.outside(x)
+        })
+        .collect();
+    let park = tank.park(prm.max_radius());
+    for &i in &gone {
+        p.kind[i] = Kind::Spilled;
+        p.positions[i] = park;
+        p.velocities[i] = Vector::<D>::zeros();
+        p.pressure[i] = 0.0;
     }
-
-    /// Takes out of the flow every fluid particle that has left the domain above the walls'
-    /// height (`Params::spill_height`): an open tank's splash that went over them. It becomes
-    /// [`Kind::Spilled`], at rest at [`Simulation::park`], without a pressure; every operator
-    /// leaves it out (it has no neighbour list and no particle of the flow comes near it).
-    /// Particles are taken in index order, so the result is the same for any thread count.
-    /// Returns how many it took.
-    pub(crate) fn spill(&mut self) -> usize {
-        let h = self.params.spill_height;
-        if h == f64::INFINITY {
-            return 0;
-        }
-        let (lo, hi) = (self.domain_min, self.domain_max);
-        let (kind, positions) = (&self.kind, &self.positions);
-        let gone: Vec<usize> = (0..positions.len())
-            .into_par_iter()
-            .with_min_len(crate::parallel::CHUNK)
-            .filter(|&i| {
-                let x = &positions[i];
-                kind[i] == Kind::Fluid
-                    && x[D - 1] > h
-                    && x.iter().all(|v| v.is_finite())
-                    && (0..D).any(|d| x[d] < lo[d] || x[d] > hi[d])
-            })
-            .collect();
-        let park = self.park();
-        for &i in &gone {
-            self.kind[i] = Kind::Spilled;
-            self.positions[i] = park;
-            self.velocities[i] = Vector::<D>::zeros();
-            self.pressure[i] = 0.0;
-        }
-        self.spilled += gone.len();
-        gone.len()
-    }
+    p.spilled += gone.len();
+    gone.len()
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::config::Params;
+    use crate::Simulation;
 
     /// An open tank's splash: a fluid particle that leaves the domain above the walls' height
     /// is taken out of the flow (spilled: parked, at rest, without a pressure), and the rest of
@@ -108,14 +86,17 @@ mod tests {
         let (sim, ok) = run(Some(over), 0.25, 3);
         ok.unwrap();
         assert_eq!(sim.spilled(), 1);
-        let i = sim.order.iter().position(|&c| c == 100).unwrap();
-        assert_eq!(sim.kind[i], Kind::Spilled);
+        let (p, radius) = (sim.particles(), sim.params().max_radius());
+        let park = sim.tank().park(radius);
+        let i = p.order.iter().position(|&c| c == 100).unwrap();
+        assert_eq!(p.kind[i], Kind::Spilled);
         assert_eq!(
-            (sim.positions[i], sim.velocities[i], sim.pressure[i]),
-            (sim.park(), Vector::<2>::zeros(), 0.0)
+            (p.positions[i], p.velocities[i], p.pressure[i]),
+            (park, Vector::<2>::zeros(), 0.0)
         );
-        assert!((sim.park()[1] - hi[1]).abs() > sim.params.max_radius());
+        assert!((park[1] - hi[1]).abs() > radius);
         let flow = |s: &Simulation<2>| -> Vec<[u64; 3]> {
+            let s = s.particles();
             let mut v: Vec<(u32, [u64; 3])> = (0..s.len())
                 .filter(|&k| s.kind[k] == Kind::Fluid)
                 .map(|k| {
@@ -139,7 +120,13 @@ mod tests {
             s.step().unwrap();
         }
         assert_eq!(flow(&restored), flow(&straight));
-        let parked = |s: &Simulation<2>| s.kind.iter().filter(|&&k| k == Kind::Spilled).count();
+        let parked = |s: &Simulation<2>| {
+            s.particles()
+                .kind
+                .iter()
+                .filter(|&&k| k == Kind::Spilled)
+                .count()
+        };
         assert_eq!((parked(&restored), restored.spilled()), (1, 1));
         // Below the walls' height, or in a closed tank: the run stops.
         let through = (Vector::<2>::new(0.29995, 0.2), Vector::<2>::new(1.0, 0.0));

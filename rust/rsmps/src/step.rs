@@ -1,18 +1,26 @@
-//! One semi-implicit MPS time step (SPEC §1):
-//! neighbours → explicit prediction → collision → number density and free surface →
-//! PPE assembly and PCG solve → pressure-gradient correction → checks → probes.
+//! One semi-implicit MPS time step (docs/method.md, "Time step"), as the list of its phases:
+//! neighbours → explicit prediction → collision → number density and free surface → pressure
+//! equation (assembly, preconditioner, PCG) → pressures and the pressure-gradient correction →
+//! wall guard → checks and spills → probes. Each phase is a function of the parts it reads and
+//! writes.
 
 use crate::collision;
+use crate::config::Params;
 use crate::error::Error;
 use crate::free_surface::{self, SurfaceThresholds};
-use crate::motion;
-use crate::operators::{self, Particles};
+use crate::lattice::Constants;
+use crate::linalg::PcgInfo;
+use crate::motion::{self, Motion};
+use crate::operators;
 use crate::pair_lanes::DensityRadii;
-use crate::particles::Kind;
+use crate::particles::{Kind, Particles};
 use crate::pressure::PpeCoefficients;
-use crate::simulation::Simulation;
+use crate::probes::ProbeSet;
+use crate::run_log::{PhaseTimes, RunLog, StepStats};
+use crate::spill;
+use crate::tank::Tank;
 use crate::wall_guard;
-use crate::PreconditionerKind;
+use crate::workspace::Workspace;
 use crate::Vector;
 use rayon::prelude::*;
 use std::time::Instant;
@@ -20,89 +28,30 @@ use std::time::Instant;
 /// Steps between two re-sorts of the particles by cell.
 pub const REORDER_INTERVAL: u64 = 50;
 
-/// Wall-clock seconds spent in each phase.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct PhaseTimes {
-    pub neighbors: f64,
-    pub explicit: f64,
-    pub collision: f64,
-    pub surface: f64,
-    pub assembly: f64,
-    /// Preconditioner set-up (multigrid hierarchy or Jacobi diagonal).
-    pub precondition: f64,
-    pub solve: f64,
-    pub correction: f64,
-    pub probes: f64,
+/// The parts of a simulation a step reads (the first four) and writes.
+pub(crate) struct Parts<'a, const D: usize> {
+    pub params: &'a Params<D>,
+    pub constants: &'a Constants,
+    pub tank: &'a Tank<D>,
+    pub motion: &'a Motion,
+    pub particles: &'a mut Particles<D>,
+    pub work: &'a mut Workspace<D>,
+    pub probes: &'a mut ProbeSet<D>,
+    pub log: &'a mut RunLog,
+    /// Steps taken, `t = n Δt`.
+    pub step_count: &'a mut u64,
 }
 
-impl PhaseTimes {
-    pub fn add(&mut self, o: &PhaseTimes) {
-        self.neighbors += o.neighbors;
-        self.explicit += o.explicit;
-        self.collision += o.collision;
-        self.surface += o.surface;
-        self.assembly += o.assembly;
-        self.precondition += o.precondition;
-        self.solve += o.solve;
-        self.correction += o.correction;
-        self.probes += o.probes;
-    }
-
-    pub fn total(&self) -> f64 {
-        self.neighbors
-            + self.explicit
-            + self.collision
-            + self.surface
-            + self.assembly
-            + self.precondition
-            + self.solve
-            + self.correction
-            + self.probes
-    }
-
-    /// `(name, seconds)` pairs in step order.
-    pub fn named(&self) -> [(&'static str, f64); 9] {
-        [
-            ("neighbors", self.neighbors),
-            ("explicit", self.explicit),
-            ("collision", self.collision),
-            ("surface", self.surface),
-            ("assembly", self.assembly),
-            ("precondition", self.precondition),
-            ("solve", self.solve),
-            ("correction", self.correction),
-            ("probes", self.probes),
-        ]
-    }
-}
-
-/// What the last step did.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct StepStats {
-    pub pcg_iterations: usize,
-    pub pcg_residual: f64,
-    /// Unknowns of the pressure equation.
-    pub unknowns: usize,
-    /// Entries of the pressure matrix, without the padding of its rows (see `csr::ROW_MULTIPLE`).
-    pub matrix_entries: usize,
-    /// Entries of the neighbour lists (pairs counted from both sides; dummies have none).
-    pub neighbor_pairs: usize,
-    pub surface_particles: usize,
-    /// Unknowns in bodies without a free surface (given the compressible term).
-    pub enclosed_particles: usize,
-    /// `max |u| Δt / l0` after the step.
-    pub courant: f64,
-    pub seconds: PhaseTimes,
-}
-
-/// The pressure solve of one step, kept for the caller (SPEC §6: PCG iterations per step).
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct StepRecord {
-    /// The step's number: 1 for the step from t = 0 to Δt.
-    pub step: u64,
-    pub pcg_iterations: u32,
-    /// Final relative residual `‖b − A x‖ / ‖b‖`.
-    pub pcg_residual: f64,
+/// The particles and their neighbour lists as the pair loops see them (borrowing the two
+/// fields alone, so that the store's other arrays can be written beside).
+macro_rules! pairs {
+    ($p:expr, $w:expr) => {
+        operators::Particles {
+            positions: &$p.positions,
+            kind: &$p.kind,
+            neighbors: &$w.neighbors,
+        }
+    };
 }
 
 fn lap(t: &mut Instant) -> f64 {
@@ -112,393 +61,415 @@ fn lap(t: &mut Instant) -> f64 {
     s
 }
 
-impl<const D: usize> Simulation<D> {
-    /// Number density, velocity divergence (of the PPE's source) and free-surface flags at the
-    /// current positions and velocities.
-    pub(crate) fn update_surface(&mut self) {
-        let l0 = self.params.spacing;
-        let re = self.params.re_number_density * l0;
-        let p = Particles {
-            positions: &self.positions,
-            kind: &self.kind,
-            neighbors: &self.neighbors,
-        };
-        let n = self.positions.len();
-        self.divergence.resize(n, 0.0);
-        self.pressure_neighbors.resize(n, [0; 3]);
-        operators::number_density_and_divergence(
-            p,
-            DensityRadii {
-                re,
-                re_div: self.params.re_gradient * l0,
-                re_count: self.params.re_laplacian * l0,
-                re_kept: self.kept_radius(),
-            },
-            self.constants.n0_gradient,
-            &self.velocities,
-            &mut self.number_density,
-            &mut self.divergence,
-            &mut self.pressure_neighbors,
-        );
-        let t = SurfaceThresholds {
-            n_low: self.params.surface_n_low,
-            n_high: self.params.surface_n_high,
-            alpha: self.params.surface_alpha,
-        };
-        free_surface::detect(
-            p,
-            re,
-            self.constants.n0,
-            &self.number_density,
-            t,
-            &mut self.surface,
-        );
-    }
-
-    /// Radius of the pressure matrix's entries kept in the preconditioner's rows, m.
-    fn kept_radius(&self) -> f64 {
-        let re = self.params.re_laplacian;
-        self.params.spacing
-            * match self.params.preconditioner {
-                PreconditionerKind::Multigrid => self.multigrid.params().kept_radius.min(re),
-                PreconditionerKind::Jacobi => re,
-            }
-    }
-
-    fn solver_error(&self, message: String) -> Error {
-        Error::Solver {
-            time: self.time(),
-            step: self.step_count,
+/// Advances one time step `Δt`.
+pub(crate) fn step<const D: usize>(s: Parts<'_, D>) -> Result<(), Error> {
+    let Parts {
+        params: prm,
+        constants: c,
+        tank,
+        motion,
+        particles: p,
+        work: w,
+        probes,
+        log,
+        step_count,
+    } = s;
+    let dt = prm.time_step;
+    let at = |step: u64| {
+        move |message: String| Error::Solver {
+            time: step as f64 * dt,
+            step,
             message,
         }
+    };
+    let fail = at(*step_count);
+    let mut clock = Instant::now();
+    let mut sec = PhaseTimes::default();
+
+    find_neighbors(prm, *step_count, p, w).map_err(fail)?;
+    sec.neighbors = lap(&mut clock);
+    predict(prm, c, motion, *step_count as f64 * dt, p, w).map_err(fail)?;
+    sec.explicit = lap(&mut clock);
+    collide(prm, p, w);
+    sec.collision = lap(&mut clock);
+    update_surface(prm, c, p, w);
+    sec.surface = lap(&mut clock);
+    assemble(prm, c, tank, p, w);
+    sec.assembly = lap(&mut clock);
+    w.setup_preconditioner(prm);
+    sec.precondition = lap(&mut clock);
+    let info = w.solve(prm).map_err(|e| fail(e.to_string()))?;
+    sec.solve = lap(&mut clock);
+    set_pressures(prm, p, w);
+    correct(prm, c, p, w);
+    guard_walls(prm, tank, p, w);
+    *step_count += 1;
+    check_and_spill(prm, tank, p).map_err(at(*step_count))?;
+    sec.correction = lap(&mut clock);
+    let t = *step_count as f64 * dt;
+    if probes.due(t, dt) {
+        probes.record(t, &w.grid, &p.positions, &p.kind, &p.pressure);
     }
+    sec.probes = lap(&mut clock);
 
-    /// Advances one time step `Δt`.
-    pub fn step(&mut self) -> Result<&StepStats, Error> {
-        // Run on a pool thread, so that the many short parallel loops of a step fork from inside
-        // the pool instead of each being injected from outside (which costs a thread hand-off).
-        rayon::scope(|_| self.step_in_pool())?;
-        Ok(&self.last)
+    let last = summary(prm, info, sec, p, w);
+    log.push(*step_count, last);
+    Ok(())
+}
+
+/// The statistics of the step just taken.
+fn summary<const D: usize>(
+    prm: &Params<D>,
+    info: PcgInfo,
+    seconds: PhaseTimes,
+    p: &Particles<D>,
+    w: &Workspace<D>,
+) -> StepStats {
+    let courant = p
+        .velocities
+        .par_iter()
+        .map(|u| u.norm())
+        .reduce(|| 0.0, f64::max)
+        * prm.time_step
+        / prm.spacing;
+    StepStats {
+        pcg_iterations: info.iterations,
+        pcg_residual: info.residual,
+        unknowns: w.system.n(),
+        matrix_entries: w.system.entries,
+        neighbor_pairs: w.neighbors.total(),
+        surface_particles: p.surface.par_iter().filter(|s| **s).count(),
+        enclosed_particles: w.system.enclosed,
+        courant,
+        seconds,
     }
+}
 
-    pub(crate) fn step_in_pool(&mut self) -> Result<(), Error> {
-        let mut clock = Instant::now();
-        let mut sec = PhaseTimes::default();
-        let prm = self.params.clone();
-        let (l0, dt) = (prm.spacing, prm.time_step);
-        let c = self.constants;
-
-        // 1. Neighbour lists at r^n (every REORDER_INTERVAL steps the particles are first
-        //    re-sorted by cell).
-        if self.step_count.is_multiple_of(REORDER_INTERVAL) {
-            self.reorder();
-        }
-        let radius = prm.max_radius();
-        if let Err(i) = self.grid.build(&self.positions) {
-            return Err(self.solver_error(format!(
-                "particle {} ({:?}) at {:?} is outside the tank domain",
-                self.order[i],
-                self.kind[i],
-                self.positions[i].as_slice()
-            )));
-        }
-        let kind = &self.kind;
-        self.neighbors
-            .build(&self.grid, &self.positions, radius, |i| {
-                !kind[i].has_pressure()
-            });
-        sec.neighbors = lap(&mut clock);
-
-        // 2. Explicit prediction: u* = u + Δt (ν ∇²u + g), r* = r + Δt u*.
-        let re_lap = prm.re_laplacian * l0;
-        operators::laplacian_vector(
-            Particles {
-                positions: &self.positions,
-                kind: &self.kind,
-                neighbors: &self.neighbors,
-            },
-            re_lap,
-            c.n0_laplacian,
-            c.lambda,
-            &self.velocities,
-            &mut self.work_vec,
-        );
-        let (nu, g) = (prm.viscosity, prm.gravity);
-        // Body force: gravity at rest, the frame forces of SPEC §2 when the tank moves.
-        let frame = if self.motion.is_static() {
-            None
-        } else {
-            let k = self
-                .motion
-                .state(self.time())
-                .map_err(|m| self.solver_error(m))?;
-            Some((k, motion::embed(&g), self.motion.pivot))
-        };
-        self.velocities
-            .par_iter_mut()
-            .zip(self.positions.par_iter_mut())
-            .zip(self.work_vec.par_iter())
-            .zip(self.kind.par_iter())
-            .for_each(|(((u, x), lap_u), k)| {
-                if *k == Kind::Fluid {
-                    let f = match &frame {
-                        None => g,
-                        Some((kin, g3, pivot)) => motion::project(&kin.frame_acceleration(
-                            g3,
-                            &(motion::embed(x) - pivot),
-                            &motion::embed(u),
-                        )),
-                    };
-                    *u += (lap_u * nu + f) * dt;
-                    *x += *u * dt;
-                }
-            });
-        sec.explicit = lap(&mut clock);
-
-        // 3. Collision correction.
-        if prm.collision_distance > 0.0 {
-            collision::corrections(
-                Particles {
-                    positions: &self.positions,
-                    kind: &self.kind,
-                    neighbors: &self.neighbors,
-                },
-                &self.velocities,
-                prm.collision_distance * l0,
-                prm.collision_coefficient,
-                &mut self.work_vec,
-            );
-            self.velocities
-                .par_iter_mut()
-                .zip(self.positions.par_iter_mut())
-                .zip(self.work_vec.par_iter())
-                .for_each(|((u, x), du)| {
-                    *u += du;
-                    *x += du * dt;
-                });
-        }
-        sec.collision = lap(&mut clock);
-
-        // 4. Number density n* and the free surface.
-        self.update_surface();
-        sec.surface = lap(&mut clock);
-
-        // 5. Pressure Poisson equation.
-        let k = PpeCoefficients {
-            re: re_lap,
-            re_kept: self.kept_radius(),
-            laplacian: 2.0 * D as f64 / (c.n0_laplacian * c.lambda),
-            n0: c.n0,
-            density: prm.density,
-            time_step: dt,
-            gamma: prm.source_gamma,
-            compressibility: prm.compressibility,
-        };
-        let view = Particles {
-            positions: &self.positions,
-            kind: &self.kind,
-            neighbors: &self.neighbors,
-        };
-        self.system.assemble(
-            view,
-            &self.surface,
-            &self.pressure_neighbors,
-            &self.number_density,
-            &self.divergence,
-            &self.pressure,
-            &self.solution,
-            k,
-            (self.domain_min, self.domain_max),
-            l0,
-        );
-        sec.assembly = lap(&mut clock);
-        self.setup_preconditioner();
-        sec.precondition = lap(&mut clock);
-        let info = self
-            .preconditioned_solve()
-            .map_err(|e| self.solver_error(e.to_string()))?;
-        sec.solve = lap(&mut clock);
-
-        // 6. Pressure of every particle (clamped; a dummy carries its wall particle's), then
-        //    the correction u = u* − (Δt/ρ)∇p, r = r* + Δt (u − u*).
-        // The solution at every particle (0 off the unknowns), kept as the next solve's warm
-        // start: the solution itself, not the pressure clamped from it. Against the clamped
-        // pressure (which cuts the negative pressures near the surface off), the seed's sway
-        // case at l0 = 20 mm over 3 s takes 11.67 PCG iterations per step instead of 13.02
-        // (12.18 instead of 13.10 after the first second); the linear extrapolation of the last
-        // two solutions, best at rest, took 12.01 (12.72): it extrapolates the pressure's
-        // step-to-step noise in a developed flow.
-        let (row_of, x) = (&self.system.row_of, &self.system.x);
-        self.solution
-            .par_iter_mut()
-            .zip(row_of.par_iter())
-            .for_each(|(s, &r)| *s = if r == u32::MAX { 0.0 } else { x[r as usize] });
-        let clamp = prm.clamp_negative_pressure;
-        let (solution, wall_of) = (&self.solution, &self.wall_of);
-        self.pressure.par_iter_mut().enumerate().for_each(|(i, p)| {
-            let s = match wall_of[i] {
-                u32::MAX => solution[i],
-                w => solution[w as usize],
-            };
-            *p = if clamp { s.max(0.0) } else { s };
+/// Neighbour lists at `r^n` (every [`REORDER_INTERVAL`] steps the particles are first re-sorted
+/// by cell).
+pub(crate) fn find_neighbors<const D: usize>(
+    prm: &Params<D>,
+    step_count: u64,
+    p: &mut Particles<D>,
+    w: &mut Workspace<D>,
+) -> Result<(), String> {
+    if step_count.is_multiple_of(REORDER_INTERVAL) {
+        p.reorder(&mut w.grid);
+    }
+    if let Err(i) = w.grid.build(&p.positions) {
+        return Err(format!(
+            "particle {} ({:?}) at {:?} is outside the tank domain",
+            p.order[i],
+            p.kind[i],
+            p.positions[i].as_slice()
+        ));
+    }
+    let kind = &p.kind;
+    w.neighbors
+        .build(&w.grid, &p.positions, prm.max_radius(), |i| {
+            !kind[i].has_pressure()
         });
-        operators::gradient(
-            Particles {
-                positions: &self.positions,
-                kind: &self.kind,
-                neighbors: &self.neighbors,
-            },
-            prm.re_gradient * l0,
-            c.n0_gradient,
-            prm.gradient_model,
-            &self.pressure,
-            &mut self.work_vec,
-        );
-        let f = dt / prm.density;
-        self.velocities
-            .par_iter_mut()
-            .zip(self.positions.par_iter_mut())
-            .zip(self.work_vec.par_iter())
-            .zip(self.kind.par_iter())
-            .for_each(|(((u, x), grad), k)| {
-                if *k == Kind::Fluid {
-                    let du = grad * (-f);
-                    *u += du;
-                    *x += du * dt;
-                }
-            });
-        if prm.wall_clearance > 0.0 {
-            let (cell_of, near) = (self.grid.cell_of(), &self.near_solid);
-            let guarded = wall_guard::apply(
-                Particles {
-                    positions: &self.positions,
-                    kind: &self.kind,
-                    neighbors: &self.neighbors,
-                },
-                |i| near[cell_of[i] as usize],
-                &self.wall_of,
-                l0,
-                prm.re_number_density * l0,
-                prm.wall_clearance * l0,
-                &mut self.velocities,
-                &mut self.work_vec,
-            );
-            if guarded > 0 {
-                self.positions
-                    .par_iter_mut()
-                    .zip(self.work_vec.par_iter())
-                    .for_each(|(x, dx)| *x += dx);
+    Ok(())
+}
+
+/// Explicit prediction at time `t`: `u* = u + Δt (ν ∇²u + f)`, `r* = r + Δt u*`, the body force
+/// `f` gravity at rest and the frame forces of the moving tank (docs/method.md, "Tank motion").
+fn predict<const D: usize>(
+    prm: &Params<D>,
+    c: &Constants,
+    motion: &Motion,
+    t: f64,
+    p: &mut Particles<D>,
+    w: &mut Workspace<D>,
+) -> Result<(), String> {
+    let (l0, dt) = (prm.spacing, prm.time_step);
+    operators::laplacian_vector(
+        pairs!(p, w),
+        prm.re_laplacian * l0,
+        c.n0_laplacian,
+        c.lambda,
+        &p.velocities,
+        &mut w.vectors,
+    );
+    let (nu, g) = (prm.viscosity, prm.gravity);
+    let frame = if motion.is_static() {
+        None
+    } else {
+        let k = motion.state(t)?;
+        Some((k, motion::embed(&g), motion.pivot))
+    };
+    p.velocities
+        .par_iter_mut()
+        .zip(p.positions.par_iter_mut())
+        .zip(w.vectors.par_iter())
+        .zip(p.kind.par_iter())
+        .for_each(|(((u, x), lap_u), k)| {
+            if *k == Kind::Fluid {
+                let f = match &frame {
+                    None => g,
+                    Some((kin, g3, pivot)) => motion::project(&kin.frame_acceleration(
+                        g3,
+                        &(motion::embed(x) - pivot),
+                        &motion::embed(u),
+                    )),
+                };
+                *u += (lap_u * nu + f) * dt;
+                *x += *u * dt;
             }
-        }
-        self.step_count += 1;
-        // A spill is looked for only when the check finds a particle out of bounds (a pass
-        // over the particles of its own every step would find nothing almost always).
-        let mut checked = self.check();
-        if checked.is_err() && self.spill() > 0 {
-            checked = self.check();
-        }
-        checked?;
-        sec.correction = lap(&mut clock);
-
-        // 7. Probes.
-        if self.probes.due(self.time(), dt) {
-            let t = self.time();
-            self.probes
-                .record(t, &self.grid, &self.positions, &self.kind, &self.pressure);
-        }
-        sec.probes = lap(&mut clock);
-
-        let courant = self
-            .velocities
-            .par_iter()
-            .map(|u| u.norm())
-            .reduce(|| 0.0, f64::max)
-            * dt
-            / l0;
-        self.last = StepStats {
-            pcg_iterations: info.iterations,
-            pcg_residual: info.residual,
-            unknowns: self.system.n(),
-            matrix_entries: self.system.entries,
-            neighbor_pairs: self.neighbors.total(),
-            surface_particles: self.surface.par_iter().filter(|s| **s).count(),
-            enclosed_particles: self.system.enclosed,
-            courant,
-            seconds: sec,
-        };
-        self.step_log.push(StepRecord {
-            step: self.step_count,
-            pcg_iterations: info.iterations as u32,
-            pcg_residual: info.residual,
         });
-        self.stats.steps += 1;
-        self.stats.pcg_iterations += info.iterations as u64;
-        self.stats.seconds.add(&sec);
-        Ok(())
-    }
+    Ok(())
+}
 
-    /// Stops the run on a non-finite value, an escaped particle or a Courant number beyond the
-    /// limit, naming the first offending particle by its index in the caller's arrays. Spilled
-    /// particles (parked outside the domain) pass.
-    fn check(&self) -> Result<(), Error> {
-        let (lo, hi) = (self.domain_min, self.domain_max);
-        let umax = self.params.courant_max * self.params.spacing / self.params.time_step;
-        // Without short circuits (a comparison with NaN is false, so a non-finite position
-        // fails the domain test and a non-finite velocity the speed test): the test of a
-        // particle is a few vector instructions instead of a branch per component.
-        let umax2 = umax * umax;
-        let bad = |x: &Vector<D>, u: &Vector<D>, k: &Kind| {
-            let mut ok = u.norm_squared() <= umax2;
-            for d in 0..D {
-                ok &= (x[d] >= lo[d]) & (x[d] <= hi[d]);
-            }
-            !ok && *k != Kind::Spilled
-        };
-        // In chunks: an item-by-item parallel search costs more than the test itself.
-        let chunk = crate::parallel::CHUNK;
-        let first = self
-            .positions
-            .par_chunks(chunk)
-            .zip(self.velocities.par_chunks(chunk))
-            .zip(self.kind.par_chunks(chunk))
-            .enumerate()
-            .filter_map(|(c, ((xs, us), ks))| {
-                let k = xs
-                    .iter()
-                    .zip(us)
-                    .zip(ks)
-                    .position(|((x, u), k)| bad(x, u, k))?;
-                Some(c * chunk + k)
-            })
-            .min();
-        let Some(i) = first else { return Ok(()) };
-        let (x, u) = (self.positions[i], self.velocities[i]);
-        let what = if x.iter().chain(u.iter()).any(|v| !v.is_finite()) {
-            "has a non-finite position or velocity".to_string()
-        } else if (0..D).any(|d| x[d] < lo[d] || x[d] > hi[d]) {
-            "left the tank domain".to_string()
-        } else {
-            format!(
-                "moves at {:.4} m/s, Courant number {:.4} > courant_max {}",
-                u.norm(),
-                u.norm() * self.params.time_step / self.params.spacing,
-                self.params.courant_max
-            )
-        };
-        Err(self.solver_error(format!(
-            "particle {} ({:?}) at {:?} with velocity {:?} {what}",
-            self.order[i],
-            self.kind[i],
-            x.as_slice(),
-            u.as_slice()
-        )))
+/// The collision correction (off when `collision_distance` is 0).
+fn collide<const D: usize>(prm: &Params<D>, p: &mut Particles<D>, w: &mut Workspace<D>) {
+    if !(prm.collision_distance > 0.0) {
+        return;
     }
+    let (l0, dt) = (prm.spacing, prm.time_step);
+    collision::corrections(
+        pairs!(p, w),
+        &p.velocities,
+        prm.collision_distance * l0,
+        prm.collision_coefficient,
+        &mut w.vectors,
+    );
+    p.velocities
+        .par_iter_mut()
+        .zip(p.positions.par_iter_mut())
+        .zip(w.vectors.par_iter())
+        .for_each(|((u, x), du)| {
+            *u += du;
+            *x += du * dt;
+        });
+}
+
+/// Number density, velocity divergence (of the pressure equation's source) and free-surface
+/// flags at the current positions and velocities.
+pub(crate) fn update_surface<const D: usize>(
+    prm: &Params<D>,
+    c: &Constants,
+    p: &mut Particles<D>,
+    w: &mut Workspace<D>,
+) {
+    let l0 = prm.spacing;
+    let re = prm.re_number_density * l0;
+    let n = p.len();
+    w.divergence.resize(n, 0.0);
+    w.pressure_neighbors.resize(n, [0; 3]);
+    let radii = DensityRadii {
+        re,
+        re_div: prm.re_gradient * l0,
+        re_count: prm.re_laplacian * l0,
+        re_kept: w.kept_radius(prm),
+    };
+    operators::number_density_and_divergence(
+        pairs!(p, w),
+        radii,
+        c.n0_gradient,
+        &p.velocities,
+        &mut p.number_density,
+        &mut w.divergence,
+        &mut w.pressure_neighbors,
+    );
+    let t = SurfaceThresholds {
+        n_low: prm.surface_n_low,
+        n_high: prm.surface_n_high,
+        alpha: prm.surface_alpha,
+    };
+    free_surface::detect(pairs!(p, w), re, c.n0, &p.number_density, t, &mut p.surface);
+}
+
+/// The pressure Poisson equation, assembled into the workspace's system.
+fn assemble<const D: usize>(
+    prm: &Params<D>,
+    c: &Constants,
+    tank: &Tank<D>,
+    p: &Particles<D>,
+    w: &mut Workspace<D>,
+) {
+    let l0 = prm.spacing;
+    let k = PpeCoefficients {
+        re: prm.re_laplacian * l0,
+        re_kept: w.kept_radius(prm),
+        laplacian: 2.0 * D as f64 / (c.n0_laplacian * c.lambda),
+        n0: c.n0,
+        density: prm.density,
+        time_step: prm.time_step,
+        gamma: prm.source_gamma,
+        compressibility: prm.compressibility,
+    };
+    w.system.assemble(
+        pairs!(p, w),
+        &p.surface,
+        &w.pressure_neighbors,
+        &p.number_density,
+        &w.divergence,
+        &p.pressure,
+        &p.solution,
+        k,
+        (tank.min, tank.max),
+        l0,
+    );
+}
+
+/// The solution at every particle (0 off the unknowns), kept as the next solve's warm start:
+/// the solution itself, not the pressure clamped from it, which cuts off the negative pressures
+/// near the surface and so starts the next solve further from its answer. Then the pressure of
+/// every particle: the solution, clamped at 0 (`clamp_negative_pressure`); a dummy carries its
+/// wall particle's.
+fn set_pressures<const D: usize>(prm: &Params<D>, p: &mut Particles<D>, w: &Workspace<D>) {
+    let (row_of, x) = (&w.system.row_of, &w.system.x);
+    p.solution
+        .par_iter_mut()
+        .zip(row_of.par_iter())
+        .for_each(|(s, &r)| *s = if r == u32::MAX { 0.0 } else { x[r as usize] });
+    let clamp = prm.clamp_negative_pressure;
+    let (solution, wall_of) = (&p.solution, &p.wall_of);
+    p.pressure.par_iter_mut().enumerate().for_each(|(i, q)| {
+        let s = match wall_of[i] {
+            u32::MAX => solution[i],
+            w => solution[w as usize],
+        };
+        *q = if clamp { s.max(0.0) } else { s };
+    });
+}
+
+/// The pressure-gradient correction: `u = u* − (Δt/ρ)∇p`, `r = r* + Δt (u − u*)`.
+fn correct<const D: usize>(
+    prm: &Params<D>,
+    c: &Constants,
+    p: &mut Particles<D>,
+    w: &mut Workspace<D>,
+) {
+    let (l0, dt) = (prm.spacing, prm.time_step);
+    operators::gradient(
+        pairs!(p, w),
+        prm.re_gradient * l0,
+        c.n0_gradient,
+        prm.gradient_model,
+        &p.pressure,
+        &mut w.vectors,
+    );
+    let f = dt / prm.density;
+    p.velocities
+        .par_iter_mut()
+        .zip(p.positions.par_iter_mut())
+        .zip(w.vectors.par_iter())
+        .zip(p.kind.par_iter())
+        .for_each(|(((u, x), grad), k)| {
+            if *k == Kind::Fluid {
+                let du = grad * (-f);
+                *u += du;
+                *x += du * dt;
+            }
+        });
+}
+
+/// The wall guard, the step's last move (off when `wall_clearance` is 0).
+fn guard_walls<const D: usize>(
+    prm: &Params<D>,
+    tank: &Tank<D>,
+    p: &mut Particles<D>,
+    w: &mut Workspace<D>,
+) {
+    if !(prm.wall_clearance > 0.0) {
+        return;
+    }
+    let l0 = prm.spacing;
+    let (cell_of, near) = (w.grid.cell_of(), &tank.near_solid);
+    let guarded = wall_guard::apply(
+        pairs!(p, w),
+        |i| near[cell_of[i] as usize],
+        &p.wall_of,
+        l0,
+        prm.re_number_density * l0,
+        prm.wall_clearance * l0,
+        &mut p.velocities,
+        &mut w.vectors,
+    );
+    if guarded > 0 {
+        p.positions
+            .par_iter_mut()
+            .zip(w.vectors.par_iter())
+            .for_each(|(x, dx)| *x += dx);
+    }
+}
+
+/// The end-of-step check; a spill is looked for only when it finds a particle out of bounds (a
+/// pass over the particles of its own every step would find nothing almost always).
+fn check_and_spill<const D: usize>(
+    prm: &Params<D>,
+    tank: &Tank<D>,
+    p: &mut Particles<D>,
+) -> Result<(), String> {
+    let checked = check(prm, tank, p);
+    if checked.is_err() && spill::take(prm, tank, p) > 0 {
+        return check(prm, tank, p);
+    }
+    checked
+}
+
+/// Stops the run on a non-finite value, an escaped particle or a Courant number beyond the
+/// limit, naming the first offending particle by its index in the caller's arrays. Spilled
+/// particles (parked outside the domain) pass.
+fn check<const D: usize>(prm: &Params<D>, tank: &Tank<D>, p: &Particles<D>) -> Result<(), String> {
+    let (lo, hi) = (tank.min, tank.max);
+    let umax = prm.courant_max * prm.spacing / prm.time_step;
+    // Without short circuits (a comparison with NaN is false, so a non-finite position
+    // fails the domain test and a non-finite velocity the speed test): the test of a
+    // particle is a few vector instructions instead of a branch per component.
+    let umax2 = umax * umax;
+    let bad = |x: &Vector<D>, u: &Vector<D>, k: &Kind| {
+        let mut ok = u.norm_squared() <= umax2;
+        for d in 0..D {
+            ok &= (x[d] >= lo[d]) & (x[d] <= hi[d]);
+        }
+        !ok && *k != Kind::Spilled
+    };
+    // In chunks: an item-by-item parallel search costs more than the test itself.
+    let chunk = crate::parallel::CHUNK;
+    let first = p
+        .positions
+        .par_chunks(chunk)
+        .zip(p.velocities.par_chunks(chunk))
+        .zip(p.kind.par_chunks(chunk))
+        .enumerate()
+        .filter_map(|(c, ((xs, us), ks))| {
+            let k = xs
+                .iter()
+                .zip(us)
+                .zip(ks)
+                .position(|((x, u), k)| bad(x, u, k))?;
+            Some(c * chunk + k)
+        })
+        .min();
+    let Some(i) = first else { return Ok(()) };
+    let (x, u) = (p.positions[i], p.velocities[i]);
+    let what = if x.iter().chain(u.iter()).any(|v| !v.is_finite()) {
+        "has a non-finite position or velocity".to_string()
+    } else if tank.outside(&x) {
+        "left the tank domain".to_string()
+    } else {
+        format!(
+            "moves at {:.4} m/s, Courant number {:.4} > courant_max {}",
+            u.norm(),
+            u.norm() * prm.time_step / prm.spacing,
+            prm.courant_max
+        )
+    };
+    Err(format!(
+        "particle {} ({:?}) at {:?} with velocity {:?} {what}",
+        p.order[i],
+        p.kind[i],
+        x.as_slice(),
+        u.as_slice()
+    ))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::Params;
+    use crate::Simulation;
 
     /// The end-of-step check names the particle and what is wrong with it: a non-finite
     /// position or velocity, a position outside the domain, or a speed beyond `courant_max`
@@ -513,26 +484,22 @@ mod tests {
         let (lo, hi) = (Vector::<2>::repeat(-0.1), Vector::<2>::repeat(0.1));
         let params = Params::new(l0, 1e-3, Vector::<2>::new(0.0, -9.81));
         let umax = params.courant_max * l0 / params.time_step;
+        let tank = Tank::new(lo, hi, f64::INFINITY);
         let make = || {
-            Simulation::new(
-                params.clone(),
+            Particles::new(
                 pos.clone(),
                 vec![Vector::<2>::zeros(); n],
                 vec![Kind::Fluid; n],
-                lo,
-                hi,
             )
-            .unwrap()
         };
-        let sim = make();
-        assert!(sim.check().is_ok());
-        let message = |change: &dyn Fn(&mut Simulation<2>)| {
-            let mut s = make();
-            change(&mut s);
-            s.check().err().map(|e| e.to_string())
+        assert!(check(&params, &tank, &make()).is_ok());
+        let message = |change: &dyn Fn(&mut Particles<2>)| {
+            let mut p = make();
+            change(&mut p);
+            check(&params, &tank, &p).err()
         };
-        let i = sim.order.iter().position(|&o| o == 7).unwrap();
-        type Change<'a> = &'a dyn Fn(&mut Simulation<2>);
+        let i = 7;
+        type Change<'a> = &'a dyn Fn(&mut Particles<2>);
         let cases: [(Change, Option<&str>); 7] = [
             (&|s| s.velocities[i][1] = f64::NAN, Some("non-finite")),
             (&|s| s.positions[i][0] = f64::INFINITY, Some("non-finite")),
@@ -585,7 +552,7 @@ mod tests {
         let mut sim =
             Simulation::new(params, pos, vec![Vector::<2>::zeros(); n], kind, lo, hi).unwrap();
         sim.step().unwrap();
-        let m = &sim.system.matrix;
+        let m = &sim.workspace().system.matrix;
         let n = m.n();
         assert!(n > 100, "unknowns {n}");
         // The full matrix from its upper triangle.
@@ -602,9 +569,9 @@ mod tests {
             }
         }
         // The Laplacian's `2D / (n0 λ)` in 2D.
-        let c = 4.0 / (sim.constants.n0_laplacian * sim.constants.lambda);
-        let re = sim.params.re_laplacian * l0;
-        let radius = sim.multigrid.params().kept_radius * l0;
+        let c = 4.0 / (sim.constants().n0_laplacian * sim.constants().lambda);
+        let re = sim.params().re_laplacian * l0;
+        let radius = sim.workspace().multigrid.params().kept_radius * l0;
         assert!(radius < re);
         let least_kept = c * crate::kernel::weight(radius, re);
         let (mut kept, mut lumped) = (0, 0);

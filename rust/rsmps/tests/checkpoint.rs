@@ -6,6 +6,7 @@ mod common;
 
 use common::sloshing_tank;
 use rsmps::motion::{Dof, Harmonic, Motion};
+use rsmps::particles::Values;
 use rsmps::step::REORDER_INTERVAL;
 use rsmps::{Error, Params, Simulation, State, Vector};
 
@@ -151,6 +152,14 @@ fn a_checkpoint_round_trips_and_restores_its_accessors() {
     assert_eq!(observe(&mut other), observe(&mut sim));
 }
 
+/// The carried array `name` of `s`, of reals.
+fn reals<'a>(s: &'a mut State<3>, name: &str) -> &'a mut Vec<f64> {
+    match s.column_mut(name) {
+        Some(Values::Reals(v)) => v,
+        other => panic!("{name}: {other:?}"),
+    }
+}
+
 fn rejected(state: State<3>) -> String {
     match tank().restore(state) {
         Err(Error::InvalidInput(m)) => m,
@@ -169,13 +178,13 @@ fn a_checkpoint_of_another_simulation_is_rejected() {
     s.order[0] = s.order[1];
     assert!(rejected(s).contains("permutation"));
     let mut s = state.clone();
-    s.pressure.pop();
+    reals(&mut s, "pressure").pop();
     assert!(rejected(s).contains("pressure has"));
     let mut s = state.clone();
-    s.solution.pop();
+    reals(&mut s, "solution").pop();
     assert!(rejected(s).contains("solution has"));
     let mut s = state.clone();
-    s.solution[3] = f64::INFINITY;
+    reals(&mut s, "solution")[3] = f64::INFINITY;
     assert!(rejected(s).contains("non-finite"));
     let mut s = state.clone();
     s.probe_values.push(1.0);
@@ -183,9 +192,12 @@ fn a_checkpoint_of_another_simulation_is_rejected() {
     // Move every wall particle: not the same tank.
     let (_, kind, _, _) = sloshing_tank();
     let mut s = state.clone();
+    let Some(Values::Vectors(positions)) = s.column_mut("positions") else {
+        panic!("positions are vectors")
+    };
     for (i, &c) in state.order.iter().enumerate() {
         if kind[c as usize] != rsmps::Kind::Fluid {
-            s.positions[i][0] += 1e-3;
+            positions[i][0] += 1e-3;
         }
     }
     assert!(rejected(s).contains("not the same tank"));

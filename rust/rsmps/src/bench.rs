@@ -1,7 +1,8 @@
-//! Memory-bandwidth figures for the benchmark (SPEC §7): the STREAM triad `a = b + s c` and the
-//! pressure matrix's product, measured in the same process so that the product's rate can be
-//! read as a fraction of what the machine's memory delivers; and a compute-bound reference for
-//! the thread scaling.
+//! Benchmark instrumentation (docs/method.md, "Benchmarks"), apart from the simulation's API:
+//! the STREAM triad `a = b + s c` and the pressure matrix's product, measured in the same
+//! process so that the product's rate can be read as a fraction of what the machine's memory
+//! delivers; a compute-bound reference for the thread scaling; the time of one preconditioner
+//! application and the sizes of the multigrid hierarchy of a simulation's last step.
 //!
 //! Bytes are counted as STREAM counts them: the triad moves `3 × 8` bytes per element (two
 //! reads, one write; the write-allocate read is not counted). The product `y = A x` by the
@@ -10,6 +11,7 @@
 //! zeros, then summed): [`crate::linalg::upper::UpperCsr::product_bytes`].
 
 use crate::linalg::upper::UpperCsr;
+use crate::Simulation;
 use rayon::prelude::*;
 use std::time::Instant;
 
@@ -91,4 +93,31 @@ pub fn matvec(a: &UpperCsr, repeats: usize) -> Rate {
         bytes: a.product_bytes(),
         seconds,
     }
+}
+
+/// Rate of the PCG's product `y = A x` with the pressure matrix of `sim`'s last step, by its
+/// upper triangle (best of `repeats`; an empty rate before the first step).
+pub fn matvec_rate<const D: usize>(sim: &Simulation<D>, repeats: usize) -> Rate {
+    matvec(&sim.workspace().system.matrix.upper, repeats)
+}
+
+/// Seconds of one application of `sim`'s preconditioner to its last step's right-hand side
+/// (best of `repeats`; 0 before the first step).
+pub fn preconditioner_seconds<const D: usize>(sim: &mut Simulation<D>, repeats: usize) -> f64 {
+    let kind = sim.preconditioner();
+    let (sys, m) = sim.workspace_mut().system_and_preconditioner(kind);
+    if sys.n() == 0 {
+        return 0.0;
+    }
+    let mut z = vec![0.0; sys.n()];
+    best(repeats, || m.apply(&sys.matrix, &sys.rhs, &mut z))
+}
+
+/// Rows of each multigrid level and stored entries of each matrix (level 0: the pressure
+/// matrix) at `sim`'s last step.
+pub fn multigrid_levels<const D: usize>(sim: &Simulation<D>) -> (Vec<usize>, Vec<usize>) {
+    let w = sim.workspace();
+    let mut nnz = vec![w.system.matrix.rows.nnz()];
+    nnz.extend(w.multigrid.coarse_nnz());
+    (w.multigrid.level_sizes(), nnz)
 }
