@@ -16,7 +16,7 @@
 //! four's entries packed by a permutation and stored together, in row order.
 
 use crate::kernel::weight;
-use crate::linalg::multigrid::Stored;
+use crate::linalg::symmetric::Stored;
 use crate::neighbors::NeighborList;
 use crate::particles::Kind;
 use crate::Vector;

@@ -13,7 +13,7 @@
 //! compressibility `β` of the parameters. Their number is reported in the step statistics.
 
 use crate::linalg::csr::{pad_row, size_padded_rows};
-use crate::linalg::multigrid::Stored;
+use crate::linalg::symmetric::Stored;
 use crate::linalg::upper::pad_upper_row;
 use crate::linalg::SymmetricMatrix;
 use crate::operators::Particles;

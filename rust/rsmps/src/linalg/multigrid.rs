@@ -20,7 +20,7 @@ use super::chunk_sums::prefetch;
 use super::csr::{pad_row, padded_len, Csr, CsrMatrix, Entry};
 use super::dense::Cholesky;
 use super::pcg::Preconditioner;
-use super::symmetric::SymmetricMatrix;
+use super::symmetric::{Stored, SymmetricMatrix};
 use crate::parallel::dot;
 use rayon::prelude::*;
 
@@ -73,15 +73,6 @@ impl Default for MultigridParams {
         }
     }
 }
-
-/// Storage of the preconditioner's matrices: its own coarse levels and the system's full rows
-/// ([`SymmetricMatrix::rows`]). `f32` halves the bytes of a value against the `f64` of the PCG's
-/// operator (the system's upper triangle), and two of the three passes over the fine matrix in
-/// one PCG iteration are the V-cycle's. The rounding (6e-8 relative) perturbs the preconditioner
-/// only: the V-cycle stays symmetric positive definite (a rounded symmetric matrix is
-/// symmetric), the PCG's operator, residual and stopping test stay in `f64`, so the solve still
-/// converges to the same tolerance of the `f64` system.
-pub type Stored = f32;
 
 #[derive(Debug, Clone, Default)]
 struct Level<const D: usize> {

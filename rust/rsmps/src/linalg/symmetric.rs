@@ -1,8 +1,17 @@
-//! The pressure matrix in the two forms the solver reads.
+//! The pressure matrix in the two forms the solver reads, and [`Stored`], the precision of the
+//! form the preconditioner reads.
 
 use super::csr::CsrMatrix;
-use super::multigrid::Stored;
 use super::upper::UpperCsr;
+
+/// Storage of the preconditioner's matrices: its own coarse levels and the system's full rows
+/// ([`SymmetricMatrix::rows`]). `f32` halves the bytes of a value against the `f64` of the PCG's
+/// operator (the system's upper triangle), and two of the three passes over the fine matrix in
+/// one PCG iteration are the V-cycle's. The rounding (6e-8 relative) perturbs the preconditioner
+/// only: the V-cycle stays symmetric positive definite (a rounded symmetric matrix is
+/// symmetric), the PCG's operator, residual and stopping test stay in `f64`, so the solve still
+/// converges to the same tolerance of the `f64` system.
+pub type Stored = f32;
 
 /// A symmetric positive definite matrix by its upper triangle in `f64`, the PCG's operator (a
 /// product reads half the bytes of full rows), and in full rows rounded to the preconditioner's
