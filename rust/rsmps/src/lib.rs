@@ -20,19 +20,29 @@ pub mod error;
 pub mod free_surface;
 pub mod grid;
 pub mod kernel;
+pub mod lanes;
+#[cfg(target_arch = "x86_64")]
+mod lanes_simd;
 pub mod lattice;
 pub mod linalg;
 pub mod motion;
 pub mod neighbors;
+pub mod operator_sums;
+#[cfg(target_arch = "x86_64")]
+mod operator_sums_simd;
 pub mod operators;
-pub mod pair_lanes;
 pub mod parallel;
 pub mod particles;
 pub mod pressure;
+pub mod pressure_rows;
+#[cfg(target_arch = "x86_64")]
+mod pressure_rows_simd;
 pub mod probes;
 pub mod simulation;
 pub mod spill;
 pub mod step;
+#[cfg(test)]
+mod test_block;
 #[cfg(test)]
 mod test_rng;
 pub mod wall_guard;

@@ -196,7 +196,7 @@ fn pre_test<const D: usize>(
 
 /// `PACK[mask]`: the positions of the set bits of an 8-bit mask, in order (then zeros), the
 /// permutation that packs an AVX2 pre-test's hits to the left (and, its first four entries,
-/// the four lanes of the pressure rows' entries, [`crate::pair_lanes`]).
+/// the four lanes of the pressure rows' entries, [`crate::pressure_rows`]).
 #[cfg(target_arch = "x86_64")]
 pub(crate) static PACK: [[u32; 8]; 256] = {
     let mut t = [[0u32; 8]; 256];

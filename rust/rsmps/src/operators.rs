@@ -9,8 +9,9 @@
 
 use crate::config::GradientModel;
 use crate::kernel::weight;
+use crate::lanes::Rows;
 use crate::neighbors::NeighborList;
-use crate::pair_lanes::{self, DensityRadii, Rows};
+use crate::operator_sums::{self, DensityRadii};
 use crate::particles::Kind;
 use crate::Vector;
 use rayon::prelude::*;
@@ -86,7 +87,7 @@ pub fn number_density<const D: usize>(p: Particles<D>, re: f64, out: &mut [f64])
 /// Number density (as [`number_density`], radius `radii.re`) and the velocity divergence (as
 /// [`divergence`], radius `radii.re_div` with its `n0_div`) at every non-dummy particle, in one
 /// pass over the neighbours: the step needs both at the same positions `r*`. Summed in four
-/// lanes ([`pair_lanes`]), so equal to the two separate operators up to rounding. The same pass
+/// lanes ([`crate::lanes`]), so equal to the two separate operators up to rounding. The same pass
 /// counts into `with_pressure[i]` the neighbours within `radii.re_count` that carry a pressure
 /// (fluid and wall; 0 at dummies), of them those after `i` in particle order, and those within
 /// `radii.re_kept ≤ re_count`: the pressure equation's rows, assembled at the same positions,
@@ -111,7 +112,7 @@ pub fn number_density_and_divergence<const D: usize>(
         .for_each(|(i, ((n, dv), np))| {
             let (sn, sd, counts) = if p.kind[i].has_pressure() {
                 let carries = |j: usize| p.kind[j].has_pressure();
-                pair_lanes::density_divergence(rows, i, radii, velocity, carries)
+                operator_sums::density_divergence(rows, i, radii, velocity, carries)
             } else {
                 (0.0, 0.0, [0; 3])
             };
@@ -134,7 +135,7 @@ pub fn laplacian_vector<const D: usize>(
     let c = 2.0 * D as f64 / (n0 * lambda);
     out.par_iter_mut().enumerate().for_each(|(i, o)| {
         *o = if p.kind[i] == Kind::Fluid {
-            pair_lanes::laplacian(p.rows(), i, re, field) * c
+            operator_sums::laplacian(p.rows(), i, re, field) * c
         } else {
             Vector::<D>::zeros()
         };
@@ -160,7 +161,7 @@ pub fn gradient<const D: usize>(
             *o = Vector::<D>::zeros();
             return;
         }
-        let (pf, f, m) = pair_lanes::gradient(p.rows(), i, re, field);
+        let (pf, f, m) = operator_sums::gradient(p.rows(), i, re, field);
         let reference = match model {
             GradientModel::Sum => -field[i],
             GradientModel::Difference => field[i],

@@ -17,8 +17,8 @@ use crate::linalg::symmetric::Stored;
 use crate::linalg::upper::pad_upper_row;
 use crate::linalg::SymmetricMatrix;
 use crate::operators::Particles;
-use crate::pair_lanes::{self, RowCoefficients, RowSlots};
 use crate::parallel::DisjointSlice;
+use crate::pressure_rows::{self, RowCoefficients, RowSlots};
 use crate::Vector;
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -170,7 +170,7 @@ impl<const D: usize> PressureSystem<D> {
                     upper_vals: uv,
                 };
                 let rk = RowCoefficients { re: k.re, c, kept2 };
-                let s = pair_lanes::pressure_row(p.rows(), (i, r), rk, (p.kind, row_of), slots);
+                let s = pressure_rows::pressure_row(p.rows(), (i, r), rk, (p.kind, row_of), slots);
                 ov[0] = (s.diag - s.lumped) as Stored;
                 *ud = s.diag;
                 pad_row(oc, ov, 1 + s.kept);
