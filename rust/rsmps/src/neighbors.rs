@@ -84,8 +84,8 @@ impl NeighborList {
     /// within `radius`; the candidates it passes (about one in six) are then decided by the
     /// exact `f64` test. The lists are exactly those of an `f64` test: an `f32` decision would
     /// depend on the rounding of coordinates relative to a particle of the cell, which differs
-    /// between a flow and its mirror image (the seed's mirror cases parted by 15 % of a peak
-    /// with it). Each
+    /// between a flow and its mirror image (with it the seed's mirror cases part by 15 % of a
+    /// peak). Each
     /// block writes only its own rows, in the order of [`CellGrid::for_each_near`], so the result
     /// does not depend on the thread count. Rows where `skip[i]` is true are left empty (dummy
     /// particles need no list). No allocation once the buffers have grown to their size.

@@ -5,7 +5,7 @@
 //! tank frame, and a dummy carries the pressure of its wall particle (see `Simulation`), so that
 //! a fluid particle next to a wall sees a full, symmetric neighbourhood. Leaving the dummies out
 //! would leave the `p_i Σ (r_j − r_i) W / r²` part of the gradient unbalanced and push the fluid
-//! into the walls (the 2D dam break blew up at the corner that way).
+//! into the walls (the 2D dam break blows up at its corner without them).
 
 use crate::config::GradientModel;
 use crate::kernel::weight;

@@ -115,9 +115,9 @@ impl<const D: usize> PressureSystem<D> {
         // Row lengths from the bounds: the neighbours after the particle in the upper triangle
         // (rows are numbered in particle order), the diagonal and every neighbour within the
         // kept radius in the preconditioner's rows, stored padded (see `csr::ROW_MULTIPLE`);
-        // the neighbours on the free surface leave explicit zeros behind. A pass of its own
-        // that counted the unknowns among the neighbours cost 3 ms per step at B2, the zeros
-        // (rows next to the surface) 1–2 % more entries.
+        // the neighbours on the free surface leave explicit zeros behind. An exact count of the
+        // unknowns among the neighbours would take a pass of its own; the zeros (rows next to
+        // the surface) are 1–2 % more entries.
         self.grounded.resize(rows, false);
         self.rhs.resize(rows, 0.0);
         let SymmetricMatrix { upper, rows: full } = &mut self.matrix;
@@ -205,9 +205,9 @@ impl<const D: usize> PressureSystem<D> {
     /// row, so whatever order the pieces run in, the sweeps stop at the same set: the closure,
     /// the same for any thread count. A sweep reads only the rows still unmarked or not yet
     /// passed on and stops an unmarked row at its first marked entry, so it costs about one pass
-    /// over the upper triangle in all (a search queue visited the rows in search order, a cache
-    /// miss per row, on one thread), and a path that runs monotonically through the row order
-    /// is covered in one sweep.
+    /// over the upper triangle in all (a search queue would visit the rows in search order, a
+    /// cache miss per row, on one thread), and a path that runs monotonically through the row
+    /// order is covered in one sweep.
     fn treat_enclosed(&mut self, k: PpeCoefficients, previous: &[f64]) {
         let rows = self.n();
         self.passed.clear();

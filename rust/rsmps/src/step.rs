@@ -1,4 +1,4 @@
-//! One semi-implicit MPS time step (SPEC §1):
+//! One semi-implicit MPS time step:
 //! neighbours → explicit prediction → collision → number density and free surface →
 //! PPE assembly and PCG solve → pressure-gradient correction → checks → probes.
 
@@ -95,7 +95,8 @@ pub struct StepStats {
     pub seconds: PhaseTimes,
 }
 
-/// The pressure solve of one step, kept for the caller (SPEC §6: PCG iterations per step).
+/// The pressure solve of one step, kept for the caller (the PCG iterations per step are one of
+/// the figures a run reports).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct StepRecord {
     /// The step's number: 1 for the step from t = 0 to Δt.
@@ -224,7 +225,8 @@ impl<const D: usize> Simulation<D> {
             &mut self.work_vec,
         );
         let (nu, g) = (prm.viscosity, prm.gravity);
-        // Body force: gravity at rest, the frame forces of SPEC §2 when the tank moves.
+        // Body force: gravity at rest, the forces of the tank-fixed frame when the tank moves
+        // (`motion`).
         let frame = if self.motion.is_static() {
             None
         } else {
@@ -322,12 +324,11 @@ impl<const D: usize> Simulation<D> {
         // 6. Pressure of every particle (clamped; a dummy carries its wall particle's), then
         //    the correction u = u* − (Δt/ρ)∇p, r = r* + Δt (u − u*).
         // The solution at every particle (0 off the unknowns), kept as the next solve's warm
-        // start: the solution itself, not the pressure clamped from it. Against the clamped
-        // pressure (which cuts the negative pressures near the surface off), the seed's sway
-        // case at l0 = 20 mm over 3 s takes 11.67 PCG iterations per step instead of 13.02
-        // (12.18 instead of 13.10 after the first second); the linear extrapolation of the last
-        // two solutions, best at rest, took 12.01 (12.72): it extrapolates the pressure's
-        // step-to-step noise in a developed flow.
+        // start: the solution itself, which takes fewer PCG iterations than the pressure
+        // clamped from it (the clamp cuts the negative pressures near the surface off: in the
+        // seed's sway case at l0 = 20 mm over 3 s, 11.67 iterations per step against 13.02) or
+        // a linear extrapolation of the last two solutions (12.01: best at rest, it extrapolates
+        // the pressure's step-to-step noise in a developed flow).
         let (row_of, x) = (&self.system.row_of, &self.system.x);
         self.solution
             .par_iter_mut()

@@ -5,8 +5,8 @@
 //! the centre, odd on one without). Level `k+1` aggregates the nodes of level `k` in pairs
 //! counted outward from the centre, the centre node (if any) alone. The
 //! hierarchy is therefore mirror-symmetric about every centre plane, as the tank is, so a
-//! y-mirrored flow sees a mirrored preconditioner (aggregating from one side seeded mirror
-//! differences at the PCG tolerance that the flow then amplified). About `2^D` particles per
+//! y-mirrored flow sees a mirrored preconditioner (aggregating from one side would seed mirror
+//! differences at the PCG tolerance, which the flow amplifies). About `2^D` particles per
 //! aggregate on an undisturbed lattice. Interpolation is piecewise constant, so the Galerkin
 //! coarse matrix `Pᵀ A P` is the sum of the fine entries between two aggregates and stays
 //! symmetric positive definite. One application is a cycle with damped-Jacobi smoothing, an
@@ -47,8 +47,8 @@ pub struct MultigridParams {
     /// is then no longer a fixed linear operator, which the flexible PCG allows for. From level 1
     /// it costs most (a second visit of the largest coarse level): on the B2 tank with a
     /// disordered fluid (one thread), 22.1 PCG iterations per step with the V-cycle, 17.9 from
-    /// level 2 (the coarse part of an application 0.49 → 0.57 ms), 15.8 from level 1 (0.49 →
-    /// 1.34 ms), 22.0 from level 3. `usize::MAX`: the plain V-cycle.
+    /// level 2 (for a sixth more time in the coarse part of an application), 15.8 from level 1
+    /// (for nearly three times that time), 22.0 from level 3. `usize::MAX`: the plain V-cycle.
     pub krylov_from: usize,
     /// Radius, in particle spacings `l0`, of the pressure matrix's entries that the
     /// preconditioner keeps ([`SymmetricMatrix::rows`], capped at the Laplacian radius): the
@@ -264,7 +264,7 @@ fn coarse_coordinate(t: i32) -> i32 {
 fn aggregate<const D: usize>(fine: &mut Level<D>, coarse: &mut Level<D>, cell_map: &mut Vec<u32>) {
     // The aggregates' bounds from the nodes': along an axis all nodes have the same parity
     // (module docs), on which `coarse_coordinate` is non-decreasing, so two calls per axis
-    // instead of one per node (the per-node loop took 4.4 ms at B3, serial).
+    // give them, not one per node.
     let (lo_t, hi_t) = fine
         .coords
         .par_iter()
@@ -374,8 +374,7 @@ const GALERKIN_BLOCK: usize = 256;
 
 /// Coarse rows ahead of the one being summed whose members' fine rows the Galerkin product
 /// prefetches: the members of an aggregate are rows far apart in the fine order, more streams
-/// than the hardware prefetchers follow. B2 set-up (`tank_bench`, three alternating runs) 10.3 /
-/// 11.7 / 11.4 → 8.8 / 8.4 / 9.2 ms, B3 88.9 / 88.2 → 84.3 / 87.8 ms; bitwise equal.
+/// than the hardware prefetchers follow. The prefetch changes the speed only, not the sums.
 const GALERKIN_AHEAD: usize = 4;
 
 /// One block's rows of the coarse matrix.
@@ -461,10 +460,8 @@ fn galerkin<V: Entry, const D: usize>(
         }
     };
     // The row out of the window, in slot order (the aggregates' coordinate order), without a
-    // branch per slot: every slot is written at `e`, which only a touched one advances. Against
-    // a list of the touched slots, sorted, and a test per entry for the first touch: set-up at
-    // B2 on two threads 0.5–1 ms less (four alternating runs each at rest and at jitter 0.2),
-    // bitwise equal.
+    // branch per slot: every slot is written at `e`, which only a touched one advances (no
+    // sorted list of the touched slots, no test per entry for the first touch).
     let emit = |w: &mut Window, blk: &mut RowBlock| {
         let first = blk.col.len();
         blk.col.resize(first + size, 0);
