@@ -13,12 +13,12 @@
 //! compressibility `β` of the parameters. Their number is reported in the step statistics.
 
 use crate::linalg::csr::{pad_row, size_padded_rows};
-use crate::linalg::multigrid::Stored;
+use crate::linalg::symmetric::Stored;
 use crate::linalg::upper::pad_upper_row;
 use crate::linalg::SymmetricMatrix;
 use crate::operators::Particles;
-use crate::pair_lanes::{self, RowCoefficients, RowSlots};
 use crate::parallel::DisjointSlice;
+use crate::pressure_rows::{self, RowCoefficients, RowSlots};
 use crate::Vector;
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -115,9 +115,9 @@ impl<const D: usize> PressureSystem<D> {
         // Row lengths from the bounds: the neighbours after the particle in the upper triangle
         // (rows are numbered in particle order), the diagonal and every neighbour within the
         // kept radius in the preconditioner's rows, stored padded (see `csr::ROW_MULTIPLE`);
-        // the neighbours on the free surface leave explicit zeros behind. A pass of its own
-        // that counted the unknowns among the neighbours cost 3 ms per step at B2, the zeros
-        // (rows next to the surface) 1–2 % more entries.
+        // the neighbours on the free surface leave explicit zeros behind. An exact count of the
+        // unknowns among the neighbours would take a pass of its own; the zeros (rows next to
+        // the surface) are 1–2 % more entries.
         self.grounded.resize(rows, false);
         self.rhs.resize(rows, 0.0);
         let SymmetricMatrix { upper, rows: full } = &mut self.matrix;
@@ -170,7 +170,7 @@ impl<const D: usize> PressureSystem<D> {
                     upper_vals: uv,
                 };
                 let rk = RowCoefficients { re: k.re, c, kept2 };
-                let s = pair_lanes::pressure_row(p.rows(), (i, r), rk, (p.kind, row_of), slots);
+                let s = pressure_rows::pressure_row(p.rows(), (i, r), rk, (p.kind, row_of), slots);
                 ov[0] = (s.diag - s.lumped) as Stored;
                 *ud = s.diag;
                 pad_row(oc, ov, 1 + s.kept);
@@ -205,9 +205,9 @@ impl<const D: usize> PressureSystem<D> {
     /// row, so whatever order the pieces run in, the sweeps stop at the same set: the closure,
     /// the same for any thread count. A sweep reads only the rows still unmarked or not yet
     /// passed on and stops an unmarked row at its first marked entry, so it costs about one pass
-    /// over the upper triangle in all (a search queue visited the rows in search order, a cache
-    /// miss per row, on one thread), and a path that runs monotonically through the row order
-    /// is covered in one sweep.
+    /// over the upper triangle in all (a search queue would visit the rows in search order, a
+    /// cache miss per row, on one thread), and a path that runs monotonically through the row
+    /// order is covered in one sweep.
     fn treat_enclosed(&mut self, k: PpeCoefficients, previous: &[f64]) {
         let rows = self.n();
         self.passed.clear();
