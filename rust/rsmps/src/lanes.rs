@@ -66,7 +66,7 @@ pub(crate) fn fold_lanes<A: Copy>(
 
 /// Runs `$simd` where the CPU has AVX2, else `$scalar`, with the same arguments.
 macro_rules! dispatch {
-    ($simd:path, $scalar:ident, $($arg:expr),*) => {{
+    ($simd:path, $scalar:path, $($arg:expr),*) => {{
         #[cfg(target_arch = "x86_64")]
         if crate::cpu::has_avx2() {
             // SAFETY: the CPU has AVX2 (checked).

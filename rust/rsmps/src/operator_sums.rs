@@ -1,35 +1,16 @@
 //! The MPS operators' sums over a neighbour row in the lanes of [`crate::lanes`]: the gradient's,
 //! the viscous Laplacian's, and the number density with the velocity divergence and the counts
 //! of the pressure rows' entries in one pass. Each is a scalar loop here and an AVX2 twin in
-//! `operator_sums_simd.rs`, bitwise equal; the function without a suffix runs the AVX2 one
-//! where the CPU has it. [`crate::operators`] scales the sums into the operators.
+//! `operator_sums_simd.rs`, bitwise equal; [`crate::operators`] runs the AVX2 one where the CPU
+//! has it and scales the sums into the operators.
 
 use crate::kernel::weight;
-use crate::lanes::{combine, dispatch, fold_lanes, lane_min, offset, Rows};
-#[cfg(target_arch = "x86_64")]
-use crate::operator_sums_simd;
+use crate::lanes::{combine, fold_lanes, lane_min, offset, Rows};
 use crate::Vector;
 
 /// The gradient's sums at particle `i`: `(Σ p_j f_ij, Σ f_ij, min(p_i, min_j p_j))` with
 /// `f_ij = (r_j − r_i) W(r_ij) / r_ij²` over the neighbours closer than `re` (kernel radius
 /// `re`).
-pub fn gradient<const D: usize>(
-    p: Rows<D>,
-    i: usize,
-    re: f64,
-    field: &[f64],
-) -> (Vector<D>, Vector<D>, f64) {
-    dispatch!(
-        operator_sums_simd::gradient,
-        gradient_scalar,
-        p,
-        i,
-        re,
-        field
-    )
-}
-
-/// [`gradient`] in scalar code.
 pub fn gradient_scalar<const D: usize>(
     p: Rows<D>,
     i: usize,
@@ -59,18 +40,6 @@ pub fn gradient_scalar<const D: usize>(
 
 /// The viscous Laplacian's sum at particle `i`: `Σ (u_j − u_i) W(r_ij)` over the neighbours
 /// closer than `re`.
-pub fn laplacian<const D: usize>(p: Rows<D>, i: usize, re: f64, field: &[Vector<D>]) -> Vector<D> {
-    dispatch!(
-        operator_sums_simd::laplacian,
-        laplacian_scalar,
-        p,
-        i,
-        re,
-        field
-    )
-}
-
-/// [`laplacian`] in scalar code.
 pub fn laplacian_scalar<const D: usize>(
     p: Rows<D>,
     i: usize,
@@ -88,7 +57,7 @@ pub fn laplacian_scalar<const D: usize>(
     fold_lanes(p.neighbors.of(i), Vector::<D>::zeros(), step, join)
 }
 
-/// The radii of [`density_divergence`], m: number density `re` (also the kernel radius of
+/// The radii of [`density_divergence_scalar`], m: number density `re` (also the kernel radius of
 /// both sums), divergence `re_div`, and the two counts `re_count`, `re_kept`.
 #[derive(Debug, Clone, Copy)]
 pub struct DensityRadii {
@@ -98,29 +67,7 @@ pub struct DensityRadii {
     pub re_kept: f64,
 }
 
-/// The number density `Σ W(r_ij)` (within `re`) and the divergence sum
-/// `Σ (u_j − u_i)·(r_j − r_i) / r_ij² W_div(r_ij)` (within `re_div`, its kernel at radius
-/// `re_div`) at particle `i`, and the counts of the neighbours `j` with `counted(j)` within
-/// `re_count`: all, those after `i`, those within `re_kept`.
-pub fn density_divergence<const D: usize>(
-    p: Rows<D>,
-    i: usize,
-    radii: DensityRadii,
-    velocity: &[Vector<D>],
-    counted: impl Fn(usize) -> bool,
-) -> (f64, f64, [u32; 3]) {
-    dispatch!(
-        operator_sums_simd::density_divergence,
-        density_divergence_scalar,
-        p,
-        i,
-        radii,
-        velocity,
-        counted
-    )
-}
-
-/// The two terms of [`density_divergence`] of one pair, `+0` outside their radii, and its
+/// The two terms of [`density_divergence_scalar`] of one pair, `+0` outside their radii, and its
 /// squared distance.
 #[inline(always)]
 pub(crate) fn density_terms<const D: usize>(
@@ -154,7 +101,10 @@ pub(crate) fn count(c: &mut [u32; 3], r2: f64, j: usize, i: usize, k: DensityRad
     c[2] += n * (r2 < k.re_kept * k.re_kept) as u32;
 }
 
-/// [`density_divergence`] in scalar code.
+/// The number density `Σ W(r_ij)` (within `re`) and the divergence sum
+/// `Σ (u_j − u_i)·(r_j − r_i) / r_ij² W_div(r_ij)` (within `re_div`, its kernel at radius
+/// `re_div`) at particle `i`, and the counts of the neighbours `j` with `counted(j)` within
+/// `re_count`: all, those after `i`, those within `re_kept`.
 pub fn density_divergence_scalar<const D: usize>(
     p: Rows<D>,
     i: usize,
@@ -178,6 +128,8 @@ pub fn density_divergence_scalar<const D: usize>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    #[cfg(target_arch = "x86_64")]
+    use crate::operator_sums_simd;
     use crate::test_block::block;
 
     fn same<const D: usize>(a: &Vector<D>, b: &Vector<D>) -> bool {

@@ -9,9 +9,11 @@
 
 use crate::config::GradientModel;
 use crate::kernel::weight;
-use crate::lanes::Rows;
+use crate::lanes::{dispatch, Rows};
 use crate::neighbors::NeighborList;
 use crate::operator_sums::{self, DensityRadii};
+#[cfg(target_arch = "x86_64")]
+use crate::operator_sums_simd;
 use crate::particles::Kind;
 use crate::Vector;
 use rayon::prelude::*;
@@ -112,7 +114,7 @@ pub fn number_density_and_divergence<const D: usize>(
         .for_each(|(i, ((n, dv), np))| {
             let (sn, sd, counts) = if p.kind[i].has_pressure() {
                 let carries = |j: usize| p.kind[j].has_pressure();
-                operator_sums::density_divergence(rows, i, radii, velocity, carries)
+                density_divergence_sums(rows, i, radii, velocity, carries)
             } else {
                 (0.0, 0.0, [0; 3])
             };
@@ -135,7 +137,7 @@ pub fn laplacian_vector<const D: usize>(
     let c = 2.0 * D as f64 / (n0 * lambda);
     out.par_iter_mut().enumerate().for_each(|(i, o)| {
         *o = if p.kind[i] == Kind::Fluid {
-            operator_sums::laplacian(p.rows(), i, re, field) * c
+            laplacian_sum(p.rows(), i, re, field) * c
         } else {
             Vector::<D>::zeros()
         };
@@ -161,7 +163,7 @@ pub fn gradient<const D: usize>(
             *o = Vector::<D>::zeros();
             return;
         }
-        let (pf, f, m) = operator_sums::gradient(p.rows(), i, re, field);
+        let (pf, f, m) = gradient_sums(p.rows(), i, re, field);
         let reference = match model {
             GradientModel::Sum => -field[i],
             GradientModel::Difference => field[i],
@@ -191,6 +193,54 @@ pub fn divergence<const D: usize>(
         }
         *o = s * c;
     });
+}
+
+/// [`operator_sums::gradient_scalar`], or its AVX2 twin where the CPU has it.
+fn gradient_sums<const D: usize>(
+    p: Rows<D>,
+    i: usize,
+    re: f64,
+    field: &[f64],
+) -> (Vector<D>, Vector<D>, f64) {
+    dispatch!(
+        operator_sums_simd::gradient,
+        operator_sums::gradient_scalar,
+        p,
+        i,
+        re,
+        field
+    )
+}
+
+/// [`operator_sums::laplacian_scalar`], or its AVX2 twin where the CPU has it.
+fn laplacian_sum<const D: usize>(p: Rows<D>, i: usize, re: f64, field: &[Vector<D>]) -> Vector<D> {
+    dispatch!(
+        operator_sums_simd::laplacian,
+        operator_sums::laplacian_scalar,
+        p,
+        i,
+        re,
+        field
+    )
+}
+
+/// [`operator_sums::density_divergence_scalar`], or its AVX2 twin where the CPU has it.
+fn density_divergence_sums<const D: usize>(
+    p: Rows<D>,
+    i: usize,
+    radii: DensityRadii,
+    velocity: &[Vector<D>],
+    counted: impl Fn(usize) -> bool,
+) -> (f64, f64, [u32; 3]) {
+    dispatch!(
+        operator_sums_simd::density_divergence,
+        operator_sums::density_divergence_scalar,
+        p,
+        i,
+        radii,
+        velocity,
+        counted
+    )
 }
 
 #[cfg(test)]

@@ -12,13 +12,17 @@
 //! and get the compressible term of Ikeda et al. (2001), `−(ρβ/Δt²)(p^{n+1} − p^n)`, with the
 //! compressibility `β` of the parameters. Their number is reported in the step statistics.
 
+use crate::lanes::{dispatch, Rows};
 use crate::linalg::csr::{pad_row, size_padded_rows};
 use crate::linalg::symmetric::Stored;
 use crate::linalg::upper::pad_upper_row;
 use crate::linalg::SymmetricMatrix;
 use crate::operators::Particles;
 use crate::parallel::DisjointSlice;
-use crate::pressure_rows::{self, RowCoefficients, RowSlots};
+use crate::particles::Kind;
+use crate::pressure_rows::{self, RowCoefficients, RowSlots, RowSums};
+#[cfg(target_arch = "x86_64")]
+use crate::pressure_rows_simd;
 use crate::Vector;
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -170,7 +174,7 @@ impl<const D: usize> PressureSystem<D> {
                     upper_vals: uv,
                 };
                 let rk = RowCoefficients { re: k.re, c, kept2 };
-                let s = pressure_rows::pressure_row(p.rows(), (i, r), rk, (p.kind, row_of), slots);
+                let s = pressure_row(p.rows(), (i, r), rk, (p.kind, row_of), slots);
                 ov[0] = (s.diag - s.lumped) as Stored;
                 *ud = s.diag;
                 pad_row(oc, ov, 1 + s.kept);
@@ -279,6 +283,25 @@ impl<const D: usize> PressureSystem<D> {
             }
         }
     }
+}
+
+/// [`pressure_rows::pressure_row_scalar`], or its AVX2 twin where the CPU has it.
+fn pressure_row<const D: usize>(
+    p: Rows<D>,
+    (i, r): (usize, usize),
+    k: RowCoefficients,
+    (kind, row_of): (&[Kind], &[u32]),
+    out: RowSlots,
+) -> RowSums {
+    dispatch!(
+        pressure_rows_simd::pressure_row,
+        pressure_rows::pressure_row_scalar,
+        p,
+        (i, r),
+        k,
+        (kind, row_of),
+        out
+    )
 }
 
 #[cfg(test)]

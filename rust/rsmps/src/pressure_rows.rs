@@ -1,15 +1,13 @@
 //! The pressure matrix's rows over a neighbour row in the lanes of [`crate::lanes`]: the weights,
 //! the neighbours' row numbers and the tests of four pairs at once, the diagonal and its lumped
 //! part summed in lanes, and each four's entries stored in row order. A scalar loop here and an
-//! AVX2 twin in `pressure_rows_simd.rs`, bitwise equal; [`pressure_row`] runs the AVX2 one where
-//! the CPU has it. [`crate::pressure`] assembles the matrix from these rows.
+//! AVX2 twin in `pressure_rows_simd.rs`, bitwise equal; [`crate::pressure`] runs the AVX2 one
+//! where the CPU has it and assembles the matrix from these rows.
 
 use crate::kernel::weight;
-use crate::lanes::{combine, dispatch, fold_lanes, offset, Rows};
+use crate::lanes::{combine, fold_lanes, offset, Rows};
 use crate::linalg::symmetric::Stored;
 use crate::particles::Kind;
-#[cfg(target_arch = "x86_64")]
-use crate::pressure_rows_simd;
 
 /// The coefficients of one row of the pressure matrix: Laplacian radius `re` and factor `c`
 /// (an entry is `−c W(r_ij)`), and the squared radius of the entries the preconditioner keeps.
@@ -20,7 +18,7 @@ pub struct RowCoefficients {
     pub kept2: f64,
 }
 
-/// Where [`pressure_row`] writes: the preconditioner's row after its diagonal (`f32`, the kept
+/// Where [`pressure_row_scalar`] writes: the preconditioner's row after its diagonal (`f32`, the kept
 /// entries) and the upper triangle's row (`f64`), each at least as long as its entries.
 pub struct RowSlots<'a> {
     pub kept_cols: &'a mut [u32],
@@ -29,7 +27,7 @@ pub struct RowSlots<'a> {
     pub upper_vals: &'a mut [f64],
 }
 
-/// What [`pressure_row`] found: the diagonal `Σ c W` over the neighbours that carry a pressure,
+/// What [`pressure_row_scalar`] found: the diagonal `Σ c W` over the neighbours that carry a pressure,
 /// the part of it lumped (couplings to unknowns beyond the kept radius), the entries written
 /// into each slot array, the row's off-diagonal entries, and whether a neighbour is on the
 /// free surface.
@@ -43,30 +41,7 @@ pub struct RowSums {
     pub grounded: bool,
 }
 
-/// Row `r` (particle `i`) of the pressure matrix: for each neighbour `j` closer than `re` that
-/// carries a pressure (`kind`), `w = c W(r_ij)` adds to the diagonal; if `j` is an unknown
-/// (`row_of[j] ≠ u32::MAX`) the entry `(row_of[j], −w)` goes to the preconditioner's row when
-/// `r_ij² < kept2` (else `w` is lumped) and to the upper triangle when `row_of[j] > r`, each in
-/// row order. The diagonal and the lumped part are summed in four lanes.
-pub fn pressure_row<const D: usize>(
-    p: Rows<D>,
-    (i, r): (usize, usize),
-    k: RowCoefficients,
-    (kind, row_of): (&[Kind], &[u32]),
-    out: RowSlots,
-) -> RowSums {
-    dispatch!(
-        pressure_rows_simd::pressure_row,
-        pressure_row_scalar,
-        p,
-        (i, r),
-        k,
-        (kind, row_of),
-        out
-    )
-}
-
-/// One neighbour of [`pressure_row`]: returns `(w, lumped w)`, both 0 where it adds nothing.
+/// One neighbour of [`pressure_row_scalar`]: returns `(w, lumped w)`, both 0 where it adds nothing.
 #[inline(always)]
 pub(crate) fn row_entry<const D: usize>(
     p: &Rows<D>,
@@ -101,7 +76,11 @@ pub(crate) fn row_entry<const D: usize>(
     (w, lumped)
 }
 
-/// [`pressure_row`] in scalar code.
+/// Row `r` (particle `i`) of the pressure matrix: for each neighbour `j` closer than `re` that
+/// carries a pressure (`kind`), `w = c W(r_ij)` adds to the diagonal; if `j` is an unknown
+/// (`row_of[j] ≠ u32::MAX`) the entry `(row_of[j], −w)` goes to the preconditioner's row when
+/// `r_ij² < kept2` (else `w` is lumped) and to the upper triangle when `row_of[j] > r`, each in
+/// row order. The diagonal and the lumped part are summed in four lanes.
 pub fn pressure_row_scalar<const D: usize>(
     p: Rows<D>,
     (i, r): (usize, usize),
@@ -130,6 +109,8 @@ pub fn pressure_row_scalar<const D: usize>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    #[cfg(target_arch = "x86_64")]
+    use crate::pressure_rows_simd;
     use crate::test_block::block;
 
     /// The pressure matrix's rows in lanes against the plain ones (entries exact, in row order;
