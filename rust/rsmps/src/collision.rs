@@ -2,7 +2,7 @@
 //! MLParticle-SJTU). Pairs closer than `collision_distance · l0` that approach each other
 //! exchange the normal part of their relative velocity with restitution `e`.
 
-use crate::operators::Particles;
+use crate::operators::Pairs;
 use crate::particles::Kind;
 use crate::Vector;
 use rayon::prelude::*;
@@ -10,7 +10,7 @@ use rayon::prelude::*;
 /// Velocity corrections of fluid particles (gathered from their close neighbours; walls and
 /// dummies are immovable and take the full impulse on the fluid side). `distance` in m.
 pub fn corrections<const D: usize>(
-    p: Particles<D>,
+    p: Pairs<D>,
     velocity: &[Vector<D>],
     distance: f64,
     restitution: f64,

@@ -1,7 +1,7 @@
 //! Free-surface detection, seed eq. (6) with the number-density thresholds.
 
 use crate::kernel::weight;
-use crate::operators::Particles;
+use crate::operators::Pairs;
 use crate::Vector;
 use rayon::prelude::*;
 
@@ -15,7 +15,7 @@ pub struct SurfaceThresholds {
 
 /// The surface vector `F_i = (D/n0) Σ (r_i − r_j)/r_ij W(r_ij)` over all neighbours, seed eq. (6).
 #[inline]
-pub fn surface_vector<const D: usize>(p: Particles<D>, i: usize, re: f64, n0: f64) -> Vector<D> {
+pub fn surface_vector<const D: usize>(p: Pairs<D>, i: usize, re: f64, n0: f64) -> Vector<D> {
     let mut f = Vector::<D>::zeros();
     p.for_each_within(
         i,
@@ -33,7 +33,7 @@ pub fn surface_vector<const D: usize>(p: Particles<D>, i: usize, re: f64, n0: f6
 /// Flags surface particles among fluid and wall particles: `n ≤ n_low·n0` is surface,
 /// `n ≥ n_high·n0` interior, and in between surface when `|F| > α`. Dummies are never surface.
 pub fn detect<const D: usize>(
-    p: Particles<D>,
+    p: Pairs<D>,
     re: f64,
     n0: f64,
     n: &[f64],
@@ -75,7 +75,7 @@ mod tests {
         let mut nl = crate::neighbors::NeighborList::default();
         nl.build(&grid, &pos, re, |_| false);
         let kind = vec![Kind::Fluid; pos.len()];
-        let p = Particles {
+        let p = Pairs {
             positions: &pos,
             kind: &kind,
             neighbors: &nl,

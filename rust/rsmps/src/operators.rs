@@ -18,15 +18,16 @@ use crate::particles::Kind;
 use crate::Vector;
 use rayon::prelude::*;
 
-/// A read-only view of the particles and their neighbour lists.
+/// What a pair loop reads: the particles' positions and kinds and their neighbour lists (a view
+/// of the particle store, `particles::Particles`, beside the workspace's lists).
 #[derive(Clone, Copy)]
-pub struct Particles<'a, const D: usize> {
+pub struct Pairs<'a, const D: usize> {
     pub positions: &'a [Vector<D>],
     pub kind: &'a [Kind],
     pub neighbors: &'a NeighborList,
 }
 
-impl<const D: usize> Particles<'_, D> {
+impl<const D: usize> Pairs<'_, D> {
     pub fn len(&self) -> usize {
         self.positions.len()
     }
@@ -76,7 +77,7 @@ pub fn all(_: Kind) -> bool {
 
 /// Number density `n_i = Σ_{j≠i} W(r_ij)` over all neighbours, for every non-dummy particle
 /// (dummies get 0). `re` in m.
-pub fn number_density<const D: usize>(p: Particles<D>, re: f64, out: &mut [f64]) {
+pub fn number_density<const D: usize>(p: Pairs<D>, re: f64, out: &mut [f64]) {
     out.par_iter_mut().enumerate().for_each(|(i, n)| {
         let mut s = 0.0;
         if p.kind[i].has_pressure() {
@@ -96,7 +97,7 @@ pub fn number_density<const D: usize>(p: Particles<D>, re: f64, out: &mut [f64])
 /// have at most that many off-diagonal entries, that many right of the diagonal, and that many
 /// in the preconditioner's rows.
 pub fn number_density_and_divergence<const D: usize>(
-    p: Particles<D>,
+    p: Pairs<D>,
     radii: DensityRadii,
     n0_div: f64,
     velocity: &[Vector<D>],
@@ -127,7 +128,7 @@ pub fn number_density_and_divergence<const D: usize>(
 /// Laplacian of a vector field at fluid particles, seed eq. (4):
 /// `⟨∇²φ⟩_i = (2D/(n0 λ)) Σ (φ_j − φ_i) W(r_ij)`; zero at wall and dummy rows.
 pub fn laplacian_vector<const D: usize>(
-    p: Particles<D>,
+    p: Pairs<D>,
     re: f64,
     n0: f64,
     lambda: f64,
@@ -150,7 +151,7 @@ pub fn laplacian_vector<const D: usize>(
 /// `Σ p_j f_ij − p̂_i Σ f_ij`, so the least pressure of the minimum model is found in the same
 /// loop (equal to the two-pass form up to rounding).
 pub fn gradient<const D: usize>(
-    p: Particles<D>,
+    p: Pairs<D>,
     re: f64,
     n0: f64,
     model: GradientModel,
@@ -176,7 +177,7 @@ pub fn gradient<const D: usize>(
 /// Divergence of a velocity field at fluid and wall particles:
 /// `⟨∇·u⟩_i = (D/n0) Σ (u_j − u_i)·(r_j − r_i)/r² W(r_ij)`.
 pub fn divergence<const D: usize>(
-    p: Particles<D>,
+    p: Pairs<D>,
     re: f64,
     n0: f64,
     velocity: &[Vector<D>],
@@ -276,7 +277,7 @@ pub(crate) mod tests {
         let re = 2.1 * l0;
         let (pos, nl) = lattice::<D>(6, l0, re);
         let kind = vec![Kind::Fluid; pos.len()];
-        let p = Particles {
+        let p = Pairs {
             positions: &pos,
             kind: &kind,
             neighbors: &nl,

@@ -17,7 +17,7 @@ use crate::linalg::csr::{pad_row, size_padded_rows};
 use crate::linalg::symmetric::Stored;
 use crate::linalg::upper::pad_upper_row;
 use crate::linalg::SymmetricMatrix;
-use crate::operators::Particles;
+use crate::operators::Pairs;
 use crate::parallel::DisjointSlice;
 use crate::particles::Kind;
 use crate::pressure_rows::{self, RowCoefficients, RowSlots, RowSums};
@@ -90,7 +90,7 @@ impl<const D: usize> PressureSystem<D> {
     #[allow(clippy::too_many_arguments)]
     pub fn assemble(
         &mut self,
-        p: Particles<D>,
+        p: Pairs<D>,
         surface: &[bool],
         bound: &[[u32; 3]],
         number_density: &[f64],

@@ -46,7 +46,7 @@ pub(crate) struct Parts<'a, const D: usize> {
 /// fields alone, so that the store's other arrays can be written beside).
 macro_rules! pairs {
     ($p:expr, $w:expr) => {
-        operators::Particles {
+        operators::Pairs {
             positions: &$p.positions,
             kind: &$p.kind,
             neighbors: &$w.neighbors,

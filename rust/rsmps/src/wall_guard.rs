@@ -13,7 +13,7 @@
 //! flow the fluid stays about `l0` from the walls, so the guard does not act there.
 
 use crate::kernel::weight;
-use crate::operators::Particles;
+use crate::operators::Pairs;
 use crate::particles::Kind;
 use crate::Vector;
 use rayon::prelude::*;
@@ -27,7 +27,7 @@ use rayon::prelude::*;
 /// Returns how many particles were moved.
 #[allow(clippy::too_many_arguments)]
 pub fn apply<const D: usize>(
-    p: Particles<D>,
+    p: Pairs<D>,
     near: impl Fn(usize) -> bool + Sync,
     wall_of: &[u32],
     l0: f64,
@@ -87,7 +87,7 @@ pub fn apply<const D: usize>(
 }
 
 /// Unit normal of wall particle `w` pointing away from its solid neighbours, if they define one.
-fn inward_normal<const D: usize>(p: &Particles<D>, w: usize, re: f64) -> Option<Vector<D>> {
+fn inward_normal<const D: usize>(p: &Pairs<D>, w: usize, re: f64) -> Option<Vector<D>> {
     let mut sum = Vector::<D>::zeros();
     let mut total = 0.0;
     p.for_each_within(
@@ -139,7 +139,7 @@ mod tests {
         grid.build(&x).unwrap();
         let mut nb = NeighborList::default();
         nb.build(&grid, &x, 2.1, |_| false);
-        let p = Particles {
+        let p = Pairs {
             positions: &x,
             kind: &kind,
             neighbors: &nb,
