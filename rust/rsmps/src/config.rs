@@ -1,34 +1,57 @@
-//! Solver parameters. Defaults are the seed paper's values where it gives them.
+//! Solver parameters: [`Params`], and [`table`], the one list of them with each one's type,
+//! unit, default, allowed range and meaning.
+//!
+//! The table is the single source of the parameters: [`Params::new`] takes its defaults from
+//! it, [`Params::validate`] checks its ranges, the bindings parse their parameter dict by it
+//! and export it to Python (`rsmps._rsmps.PARAMS`), from which the case file's schema and both
+//! parameter docs are generated. A new parameter is a field of [`Params`] and a row of the
+//! table. Defaults are the seed paper's values where it gives them.
 
 use crate::error::Error;
 use crate::linalg::pcg::PcgParams;
 use crate::Vector;
+use std::fmt;
+
+/// A parameter whose value is one of a few names.
+pub trait Choice {
+    /// The names, in the order of [`Choice::index`].
+    fn names(&self) -> &'static [&'static str];
+    fn index(&self) -> usize;
+    fn set_index(&mut self, index: usize);
+}
 
 /// Which preconditioner the pressure solve uses.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum PreconditionerKind {
     /// Diagonal scaling.
     Jacobi,
     /// Aggregation multigrid on the cell lattice, one V-cycle per application.
+    #[default]
     Multigrid,
+}
+
+impl Choice for PreconditionerKind {
+    fn names(&self) -> &'static [&'static str] {
+        &["jacobi", "multigrid"]
+    }
+    fn index(&self) -> usize {
+        *self as usize
+    }
+    fn set_index(&mut self, index: usize) {
+        *self = [Self::Jacobi, Self::Multigrid][index];
+    }
 }
 
 impl PreconditionerKind {
     pub fn parse(name: &str) -> Result<Self, Error> {
-        match name {
-            "jacobi" => Ok(Self::Jacobi),
-            "multigrid" => Ok(Self::Multigrid),
-            _ => Err(Error::param(
-                "preconditioner",
-                name,
-                "expected \"jacobi\" or \"multigrid\"",
-            )),
-        }
+        let mut k = Self::default();
+        parse_choice("preconditioner", &mut k, name)?;
+        Ok(k)
     }
 }
 
 /// The pressure-gradient model.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum GradientModel {
     /// `(p_j + p_i)`: Zhang & Wan's momentum-conserving form, seed eq. (3).
     Sum,
@@ -36,103 +59,373 @@ pub enum GradientModel {
     Difference,
     /// `(p_j − p̂_i)`, `p̂_i` the least pressure around `i` (Koshizuka & Oka 1996): every pair
     /// repels.
+    #[default]
     Minimum,
+}
+
+impl Choice for GradientModel {
+    fn names(&self) -> &'static [&'static str] {
+        &["sum", "difference", "minimum"]
+    }
+    fn index(&self) -> usize {
+        *self as usize
+    }
+    fn set_index(&mut self, index: usize) {
+        *self = [Self::Sum, Self::Difference, Self::Minimum][index];
+    }
 }
 
 impl GradientModel {
     pub fn parse(name: &str) -> Result<Self, Error> {
-        match name {
-            "sum" => Ok(Self::Sum),
-            "difference" => Ok(Self::Difference),
-            "minimum" => Ok(Self::Minimum),
-            _ => Err(Error::param(
-                "gradient_model",
-                name,
-                "expected \"sum\", \"difference\" or \"minimum\"",
-            )),
-        }
+        let mut k = Self::default();
+        parse_choice("gradient_model", &mut k, name)?;
+        Ok(k)
     }
 }
 
-/// Every parameter of one run. Radii are in units of the spacing `l0`; all else SI.
+fn parse_choice(key: &'static str, c: &mut dyn Choice, name: &str) -> Result<(), Error> {
+    let names = c.names();
+    match names.iter().position(|n| *n == name) {
+        Some(i) => {
+            c.set_index(i);
+            Ok(())
+        }
+        None => Err(Error::param(
+            key,
+            format!("{name:?}"),
+            &format!("expected one of {names:?}"),
+        )),
+    }
+}
+
+/// Every parameter of one run. Radii are in units of the spacing `l0`; all else SI. The meaning,
+/// unit and default of each field is its row of [`table`].
 #[derive(Debug, Clone, PartialEq)]
 pub struct Params<const D: usize> {
     /// Particle spacing `l0`, m.
     pub spacing: f64,
     /// Time step `Δt`, s.
     pub time_step: f64,
-    /// Density `ρ`, kg/m³.
-    pub density: f64,
-    /// Kinematic viscosity `ν`, m²/s.
-    pub viscosity: f64,
     /// Body acceleration in the tank frame (gravity), m/s².
     pub gravity: Vector<D>,
-    /// Radius of number density, free-surface vector and collision, in l0 (seed: 2.1).
+    pub density: f64,
+    pub viscosity: f64,
     pub re_number_density: f64,
-    /// Radius of the pressure gradient and the velocity divergence, in l0 (2.1).
     pub re_gradient: f64,
-    /// The pressure-gradient model (see [`GradientModel`]).
-    pub gradient_model: GradientModel,
-    /// Radius of the Laplacian (viscosity and pressure Poisson equation), in l0 (2.1).
     pub re_laplacian: f64,
-    /// `n* ≤ surface_n_low · n0`: surface particle (seed: 0.8).
+    pub gradient_model: GradientModel,
     pub surface_n_low: f64,
-    /// `n* ≥ surface_n_high · n0`: interior particle (seed: 0.97).
     pub surface_n_high: f64,
-    /// In between: surface when `|F| > surface_alpha`, seed eq. (6) (seed: 0.5).
     pub surface_alpha: f64,
-    /// `γ` of the mixed source term (Tanaka & Masunaga 2010): 0.01.
     pub source_gamma: f64,
-    /// Pairs closer than this (in l0) and approaching are pushed apart: 0.85.
     pub collision_distance: f64,
-    /// Coefficient of restitution of the collision model: 0.2.
     pub collision_coefficient: f64,
-    /// Fluid particles closer than this (in l0) to the plane of their nearest wall particle are
-    /// put back at it, their velocity into the wall removed (see `wall_guard`): 0.5; 0 = off.
     pub wall_clearance: f64,
-    /// Set negative pressures to zero after the solve.
     pub clamp_negative_pressure: bool,
     /// Tolerance and iteration cap of the conjugate gradients.
     pub pcg: PcgParams,
     pub preconditioner: PreconditionerKind,
-    /// Compressibility `β`, 1/Pa, added to fluid bodies that touch no free surface (the
-    /// pressure equation is singular there without it). Water: 4.5e-10.
     pub compressibility: f64,
-    /// Largest allowed Courant number `max |u| Δt / l0` before the run stops.
     pub courant_max: f64,
-    /// Height (m, last axis) of an open tank's walls: a fluid particle that leaves the domain
-    /// above it has spilled over them and is taken out of the flow (see `Simulation::spill`);
-    /// every other exit stops the run. Infinite (the default): a closed tank.
     pub spill_height: f64,
 }
 
-impl<const D: usize> Params<D> {
-    /// The seed paper's parameters for spacing `l0` (m), time step `dt` (s) and gravity.
-    pub fn new(spacing: f64, time_step: f64, gravity: Vector<D>) -> Self {
+/// Zeros, before the table's defaults are set ([`Params::new`]).
+impl<const D: usize> Default for Params<D> {
+    fn default() -> Self {
         Params {
+            spacing: 0.0,
+            time_step: 0.0,
+            gravity: Vector::<D>::zeros(),
+            density: 0.0,
+            viscosity: 0.0,
+            re_number_density: 0.0,
+            re_gradient: 0.0,
+            re_laplacian: 0.0,
+            gradient_model: GradientModel::default(),
+            surface_n_low: 0.0,
+            surface_n_high: 0.0,
+            surface_alpha: 0.0,
+            source_gamma: 0.0,
+            collision_distance: 0.0,
+            collision_coefficient: 0.0,
+            wall_clearance: 0.0,
+            clamp_negative_pressure: false,
+            pcg: PcgParams::default(),
+            preconditioner: PreconditionerKind::default(),
+            compressibility: 0.0,
+            courant_max: 0.0,
+            spill_height: 0.0,
+        }
+    }
+}
+
+/// The interval a number must lie in (a NaN never does; an infinite bound admits infinity
+/// only when inclusive).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Bounds {
+    pub low: f64,
+    pub low_inclusive: bool,
+    pub high: f64,
+    pub high_inclusive: bool,
+}
+
+impl Bounds {
+    /// Every finite number.
+    pub const FINITE: Bounds = Bounds::new(f64::NEG_INFINITY, false, f64::INFINITY, false);
+    /// `> 0`, finite.
+    pub const POSITIVE: Bounds = Bounds::new(0.0, false, f64::INFINITY, false);
+    /// `≥ 0`, finite.
+    pub const NON_NEGATIVE: Bounds = Bounds::new(0.0, true, f64::INFINITY, false);
+
+    pub const fn new(low: f64, low_inclusive: bool, high: f64, high_inclusive: bool) -> Self {
+        Bounds {
+            low,
+            low_inclusive,
+            high,
+            high_inclusive,
+        }
+    }
+
+    pub fn contains(&self, x: f64) -> bool {
+        (x > self.low || (self.low_inclusive && x == self.low))
+            && (x < self.high || (self.high_inclusive && x == self.high))
+    }
+}
+
+impl fmt::Display for Bounds {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let (lo, hi) = (self.low, self.high);
+        match (lo == f64::NEG_INFINITY, hi == f64::INFINITY) {
+            (true, true) if !self.low_inclusive && !self.high_inclusive => write!(f, "finite"),
+            (false, true) if !self.high_inclusive => {
+                write!(f, "{} {lo}", if self.low_inclusive { "≥" } else { ">" })
+            }
+            _ => write!(
+                f,
+                "in {}{lo}, {hi}{}",
+                if self.low_inclusive { "[" } else { "(" },
+                if self.high_inclusive { "]" } else { ")" }
+            ),
+        }
+    }
+}
+
+/// The type and place of one parameter in [`Params`].
+pub enum Field<'a> {
+    Float(&'a mut f64),
+    Int(&'a mut usize),
+    Bool(&'a mut bool),
+    Choice(&'a mut dyn Choice),
+}
+
+/// A parameter's value.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Value {
+    Float(f64),
+    Int(usize),
+    Bool(bool),
+    /// The name of a choice.
+    Choice(&'static str),
+}
+
+impl fmt::Display for Value {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Value::Float(v) => write!(f, "{v}"),
+            Value::Int(v) => write!(f, "{v}"),
+            Value::Bool(v) => write!(f, "{v}"),
+            Value::Choice(v) => write!(f, "{v:?}"),
+        }
+    }
+}
+
+/// One row of the parameter table.
+pub struct Param<const D: usize> {
+    pub key: &'static str,
+    /// The case file's section that holds the key (`"solver"`, `"fluid"`), or `""` for a
+    /// parameter the Python layer derives from other keys.
+    pub section: &'static str,
+    pub unit: &'static str,
+    pub default: Value,
+    /// The range of a number (`Bounds::FINITE` for other types).
+    pub bounds: Bounds,
+    /// The key of the parameter this one must not exceed.
+    pub at_most: Option<&'static str>,
+    /// One line: what it is.
+    pub doc: &'static str,
+    pub field: fn(&mut Params<D>) -> Field<'_>,
+}
+
+impl<const D: usize> Param<D> {
+    /// The type's name, as the case file says it: `float`, `int`, `bool`, `str`.
+    pub fn type_name(&self) -> &'static str {
+        match self.default {
+            Value::Float(_) => "float",
+            Value::Int(_) => "int",
+            Value::Bool(_) => "bool",
+            Value::Choice(_) => "str",
+        }
+    }
+
+    /// The names of a choice (empty for other types).
+    pub fn choices(&self) -> &'static [&'static str] {
+        let mut p = Params::<D>::default();
+        match (self.field)(&mut p) {
+            Field::Choice(c) => c.names(),
+            _ => &[],
+        }
+    }
+
+    /// The parameter's value in `p`.
+    pub fn get(&self, p: &Params<D>) -> Value {
+        let mut p = p.clone();
+        match (self.field)(&mut p) {
+            Field::Float(v) => Value::Float(*v),
+            Field::Int(v) => Value::Int(*v),
+            Field::Bool(v) => Value::Bool(*v),
+            Field::Choice(c) => Value::Choice(c.names()[c.index()]),
+        }
+    }
+
+    /// Sets the parameter in `p` to `value`, which must be of its type (an integer may be given
+    /// for a float); a choice by name. Ranges are [`Params::validate`]'s.
+    pub fn set(&self, p: &mut Params<D>, value: Value) -> Result<(), Error> {
+        match ((self.field)(p), value) {
+            (Field::Float(f), Value::Float(v)) => *f = v,
+            (Field::Float(f), Value::Int(v)) => *f = v as f64,
+            (Field::Int(f), Value::Int(v)) => *f = v,
+            (Field::Bool(f), Value::Bool(v)) => *f = v,
+            (Field::Choice(c), Value::Choice(name)) => parse_choice(self.key, c, name)?,
+            (_, v) => {
+                return Err(Error::param(
+                    self.key,
+                    v,
+                    &format!("must be of type {}", self.type_name()),
+                ))
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The parameter table: every parameter of [`Params`] but the three every simulation is given
+/// (`spacing`, `time_step`, `gravity`).
+pub fn table<const D: usize>() -> [Param<D>; 20] {
+    use Value::{Bool, Choice as Name, Float, Int};
+    let re = Bounds::new(1.0, false, 6.0, true);
+    let (unit, fraction) = (
+        Bounds::new(0.0, true, 1.0, true),
+        Bounds::new(0.0, false, 1.0, true),
+    );
+    let below_one = Bounds::new(0.0, true, 1.0, false);
+    let (positive, non_negative, any) = (Bounds::POSITIVE, Bounds::NON_NEGATIVE, Bounds::FINITE);
+    let (at_least_one, all) = (
+        Bounds::new(1.0, true, f64::INFINITY, false),
+        Bounds::new(f64::NEG_INFINITY, true, f64::INFINITY, true),
+    );
+    macro_rules! row {
+        ($key:literal, $section:literal, $unit:literal, $default:expr, $bounds:expr,
+         $field:ident $(. $sub:ident)?, $(at_most $at:literal,)? $doc:literal) => {
+            Param {
+                key: $key,
+                section: $section,
+                unit: $unit,
+                default: $default,
+                bounds: $bounds,
+                at_most: None $(.or(Some($at)))?,
+                doc: $doc,
+                field: |p| (&mut p.$field $(. $sub)?).into(),
+            }
+        };
+    }
+    #[rustfmt::skip]
+    let rows = [
+        row!("density", "fluid", "kg/m^3", Float(1000.0), positive, density, "density rho"),
+        row!("viscosity", "fluid", "m^2/s", Float(1.01e-6), non_negative, viscosity,
+             "kinematic viscosity nu"),
+        row!("re_number_density", "solver", "l0", Float(2.1), re, re_number_density,
+             "radius for n, free surface, collision"),
+        row!("re_gradient", "solver", "l0", Float(2.1), re, re_gradient,
+             "radius for the pressure gradient and divergence"),
+        row!("re_laplacian", "solver", "l0", Float(2.1), re, re_laplacian,
+             "radius for the Laplacian (viscosity, PPE)"),
+        row!("gradient_model", "solver", "", Name("minimum"), any, gradient_model,
+             "pressure gradient: sum (p_j + p_i, seed eq. 3), difference (p_j - p_i), minimum \
+              (p_j - min p, Koshizuka & Oka 1996)"),
+        row!("surface_n_low", "solver", "n0", Float(0.8), fraction, surface_n_low,
+             at_most "surface_n_high", "n* <= this: surface particle"),
+        row!("surface_n_high", "solver", "n0", Float(0.97), fraction, surface_n_high,
+             "n* >= this: interior particle"),
+        row!("surface_alpha", "solver", "", Float(0.5), non_negative, surface_alpha,
+             "in between: surface when |F| > alpha (seed eq. 6)"),
+        row!("source_gamma", "solver", "", Float(0.01), unit, source_gamma,
+             "gamma of the mixed PPE source term (Tanaka & Masunaga 2010)"),
+        row!("collision_distance", "solver", "l0", Float(0.85), below_one, collision_distance,
+             "approaching pairs closer than this are pushed apart (0: off)"),
+        row!("collision_coefficient", "solver", "", Float(0.2), unit, collision_coefficient,
+             "restitution of the collision model"),
+        row!("wall_clearance", "solver", "l0", Float(0.5), below_one, wall_clearance,
+             "fluid closer than this to the plane of its nearest wall particle is put back \
+              (0: off)"),
+        row!("clamp_negative_pressure", "solver", "", Bool(true), any, clamp_negative_pressure,
+             "p < 0 set to 0 after the solve"),
+        row!("pcg_tolerance", "solver", "", Float(1e-8), Bounds::new(0.0, false, 1.0, false),
+             pcg.tolerance, "relative residual |r|/|b| of the PCG"),
+        row!("pcg_max_iterations", "solver", "", Int(2000), at_least_one, pcg.max_iterations,
+             "PCG iteration limit"),
+        row!("preconditioner", "solver", "", Name("multigrid"), any, preconditioner,
+             "PCG preconditioner"),
+        row!("compressibility", "solver", "1/Pa", Float(4.5e-10), non_negative, compressibility,
+             "added to fluid bodies that touch no free surface (water: 4.5e-10)"),
+        row!("courant_max", "solver", "", Float(1.0), positive, courant_max,
+             "max |u| dt / l0 before the run stops"),
+        row!("spill_height", "", "m", Float(f64::INFINITY), all, spill_height,
+             "height of an open tank's walls: fluid leaving the domain above it has spilled \
+              (infinite: a closed tank)"),
+    ];
+    rows
+}
+
+impl<'a> From<&'a mut f64> for Field<'a> {
+    fn from(v: &'a mut f64) -> Self {
+        Field::Float(v)
+    }
+}
+
+impl<'a> From<&'a mut usize> for Field<'a> {
+    fn from(v: &'a mut usize) -> Self {
+        Field::Int(v)
+    }
+}
+
+impl<'a> From<&'a mut bool> for Field<'a> {
+    fn from(v: &'a mut bool) -> Self {
+        Field::Bool(v)
+    }
+}
+
+impl<'a, C: Choice> From<&'a mut C> for Field<'a> {
+    fn from(v: &'a mut C) -> Self {
+        Field::Choice(v)
+    }
+}
+
+impl<const D: usize> Params<D> {
+    /// The parameters of the table's defaults for spacing `l0` (m), time step `dt` (s) and
+    /// gravity.
+    pub fn new(spacing: f64, time_step: f64, gravity: Vector<D>) -> Self {
+        let mut p = Params {
             spacing,
             time_step,
-            density: 1000.0,
-            viscosity: 1.01e-6,
             gravity,
-            re_number_density: 2.1,
-            re_gradient: 2.1,
-            re_laplacian: 2.1,
-            gradient_model: GradientModel::Minimum,
-            surface_n_low: 0.8,
-            surface_n_high: 0.97,
-            surface_alpha: 0.5,
-            source_gamma: 0.01,
-            collision_distance: 0.85,
-            collision_coefficient: 0.2,
-            wall_clearance: 0.5,
-            clamp_negative_pressure: true,
-            pcg: PcgParams::default(),
-            preconditioner: PreconditionerKind::Multigrid,
-            compressibility: 4.5e-10,
-            courant_max: 1.0,
-            spill_height: f64::INFINITY,
+            ..Default::default()
+        };
+        for row in table::<D>() {
+            row.set(&mut p, row.default)
+                .expect("a default is of its parameter's type");
         }
+        p
     }
 
     /// The largest effective radius, m: the neighbour-list and cell size.
@@ -144,107 +437,51 @@ impl<const D: usize> Params<D> {
                 .max(self.re_laplacian)
     }
 
-    /// Checks every parameter; the error names the first bad one.
+    /// Checks every parameter against its range; the error names the first bad one.
     pub fn validate(&self) -> Result<(), Error> {
-        let positive = [
-            ("spacing", self.spacing),
-            ("time_step", self.time_step),
-            ("density", self.density),
-            ("re_number_density", self.re_number_density),
-            ("re_gradient", self.re_gradient),
-            ("re_laplacian", self.re_laplacian),
-            ("pcg_tolerance", self.pcg.tolerance),
-            ("courant_max", self.courant_max),
-        ];
-        for (name, v) in positive {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(Error::param(name, v, "must be a finite number > 0"));
+        for (name, v) in [("spacing", self.spacing), ("time_step", self.time_step)] {
+            if !Bounds::POSITIVE.contains(v) {
+                return Err(Error::param(name, v, "must be > 0"));
             }
-        }
-        let non_negative = [
-            ("viscosity", self.viscosity),
-            ("source_gamma", self.source_gamma),
-            ("collision_distance", self.collision_distance),
-            ("collision_coefficient", self.collision_coefficient),
-            ("wall_clearance", self.wall_clearance),
-            ("compressibility", self.compressibility),
-            ("surface_alpha", self.surface_alpha),
-        ];
-        for (name, v) in non_negative {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(Error::param(name, v, "must be a finite number ≥ 0"));
-            }
-        }
-        for (name, re) in [
-            ("re_number_density", self.re_number_density),
-            ("re_gradient", self.re_gradient),
-            ("re_laplacian", self.re_laplacian),
-        ] {
-            if !(1.0..=6.0).contains(&re) {
-                return Err(Error::param(
-                    name,
-                    re,
-                    "must be between 1 and 6 (units of l0)",
-                ));
-            }
-        }
-        if self.spill_height.is_nan() {
-            return Err(Error::param(
-                "spill_height",
-                self.spill_height,
-                "must be a number (infinite: a closed tank)",
-            ));
-        }
-        if self.source_gamma > 1.0 {
-            return Err(Error::param(
-                "source_gamma",
-                self.source_gamma,
-                "must be ≤ 1",
-            ));
-        }
-        if self.collision_coefficient > 1.0 {
-            return Err(Error::param(
-                "collision_coefficient",
-                self.collision_coefficient,
-                "≤ 1",
-            ));
-        }
-        if self.wall_clearance >= 1.0 {
-            return Err(Error::param(
-                "wall_clearance",
-                self.wall_clearance,
-                "must be < 1",
-            ));
-        }
-        if self.collision_distance >= 1.0 {
-            return Err(Error::param(
-                "collision_distance",
-                self.collision_distance,
-                "must be < 1",
-            ));
-        }
-        if !(self.surface_n_low > 0.0
-            && self.surface_n_low <= self.surface_n_high
-            && self.surface_n_high <= 1.0)
-        {
-            return Err(Error::param(
-                "surface_n_low",
-                format!(
-                    "{} (surface_n_high = {})",
-                    self.surface_n_low, self.surface_n_high
-                ),
-                "need 0 < surface_n_low ≤ surface_n_high ≤ 1",
-            ));
-        }
-        if self.pcg.max_iterations == 0 {
-            return Err(Error::param("pcg_max_iterations", 0, "must be ≥ 1"));
         }
         if self.gravity.iter().any(|g| !g.is_finite()) {
             return Err(Error::param(
                 "gravity",
                 format!("{:?}", self.gravity.as_slice()),
-                "finite",
+                "must be finite",
             ));
+        }
+        let rows = table::<D>();
+        for row in &rows {
+            let value = row.get(self);
+            let x = match value {
+                Value::Float(v) => v,
+                Value::Int(v) => v as f64,
+                Value::Bool(_) | Value::Choice(_) => continue,
+            };
+            if !row.bounds.contains(x) {
+                return Err(Error::param(
+                    row.key,
+                    value,
+                    &format!("must be {}", row.bounds),
+                ));
+            }
+            if let Some(other) = row.at_most {
+                let limit = rows
+                    .iter()
+                    .find(|r| r.key == other)
+                    .expect("a row")
+                    .get(self);
+                if let Value::Float(l) = limit {
+                    if x > l {
+                        return Err(Error::param(
+                            row.key,
+                            value,
+                            &format!("must be ≤ {other} = {l}"),
+                        ));
+                    }
+                }
+            }
         }
         Ok(())
     }
@@ -265,5 +502,94 @@ mod tests {
         let mut q = p.clone();
         q.time_step = -1.0;
         assert!(q.validate().unwrap_err().to_string().contains("time_step"));
+    }
+
+    /// The seed paper's values, through the table.
+    #[test]
+    fn the_defaults_are_the_seed_papers() {
+        let p = Params::<3>::new(0.01, 5e-4, Vector::<3>::zeros());
+        assert_eq!(
+            (p.re_number_density, p.re_gradient, p.re_laplacian),
+            (2.1, 2.1, 2.1)
+        );
+        assert_eq!(
+            (p.surface_n_low, p.surface_n_high, p.surface_alpha),
+            (0.8, 0.97, 0.5)
+        );
+        assert_eq!((p.collision_distance, p.collision_coefficient), (0.85, 0.2));
+        assert_eq!(p.pcg, PcgParams::default());
+        assert_eq!(p.gradient_model, GradientModel::Minimum);
+        assert_eq!(p.preconditioner, PreconditionerKind::Multigrid);
+        assert_eq!(
+            (p.density, p.viscosity, p.spill_height),
+            (1000.0, 1.01e-6, f64::INFINITY)
+        );
+    }
+
+    /// Every row reads and writes its own field: a value set through one row changes that
+    /// row's reading and no other's; keys are unique.
+    #[test]
+    fn every_row_has_its_own_field() {
+        let rows = table::<2>();
+        let base = Params::<2>::new(0.01, 5e-4, Vector::<2>::zeros());
+        for (k, row) in rows.iter().enumerate() {
+            assert!(
+                rows[..k].iter().all(|r| r.key != row.key),
+                "{} twice",
+                row.key
+            );
+            let other = match row.default {
+                Value::Float(v) => Value::Float(if v == 0.5 { 0.25 } else { 0.5 }),
+                Value::Int(v) => Value::Int(v + 1),
+                Value::Bool(v) => Value::Bool(!v),
+                Value::Choice(name) => {
+                    Value::Choice(row.choices().iter().find(|c| **c != name).unwrap())
+                }
+            };
+            let mut p = base.clone();
+            row.set(&mut p, other).unwrap();
+            for r in &rows {
+                let want = if r.key == row.key {
+                    other
+                } else {
+                    r.get(&base)
+                };
+                assert_eq!(r.get(&p), want, "{} set, {} read", row.key, r.key);
+            }
+        }
+    }
+
+    /// The ends of every range: a bound is taken or refused as the table says, and NaN never
+    /// passes; 0 switches the collision and the wall guard off.
+    #[test]
+    fn ranges_hold_at_their_ends() {
+        let base = Params::<2>::new(0.01, 5e-4, Vector::<2>::new(0.0, -9.81));
+        let with = |key: &str, v: f64| {
+            let mut p = base.clone();
+            let rows = table::<2>();
+            let row = rows.iter().find(|r| r.key == key).unwrap();
+            row.set(&mut p, Value::Float(v)).unwrap();
+            p.validate().map_err(|e| e.to_string())
+        };
+        for (key, v, ok) in [
+            ("collision_distance", 0.0, true),
+            ("collision_distance", 1.0, false),
+            ("wall_clearance", 0.0, true),
+            ("re_laplacian", 1.0, false),
+            ("re_laplacian", 6.0, true),
+            ("source_gamma", 1.0, true),
+            ("pcg_tolerance", 1.0, false),
+            ("courant_max", f64::INFINITY, false),
+            ("spill_height", f64::INFINITY, true),
+            ("spill_height", f64::NAN, false),
+            ("density", f64::NAN, false),
+            ("surface_n_low", 0.97, true),
+        ] {
+            let got = with(key, v);
+            assert_eq!(got.is_ok(), ok, "{key} = {v}: {got:?}");
+            if let Err(m) = got {
+                assert!(m.contains(key), "{m}");
+            }
+        }
     }
 }
