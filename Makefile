@@ -46,9 +46,9 @@ fmt: $(STAMP)
 	$(VENV)/bin/ruff format python tests
 	$(VENV)/bin/ruff check --fix python tests
 
-## docs: write docs/case-file.md from the case-file schema (a test checks it is current)
+## docs: write the generated files (core tables, docs/case-file.md, core-api parameters; a test checks them)
 docs: $(STAMP)
-	PYTHONPATH=python $(PY) -m rsmps.casedoc docs/case-file.md
+	PYTHONPATH=python $(PY) -m rsmps.casedoc
 
 ## bench: SPEC §7 benchmarks B1 and B2, printing their figures
 bench: dev

@@ -12,6 +12,7 @@ from rsmps import CaseError, RsmpsError
 from rsmps.case import load_case
 from rsmps.case_schema import HARMONIC, SCHEMA, schema_rows
 from rsmps.geometry import build_tank, count_particles
+from rsmps.run import create_simulation
 
 
 def replace(text: str, old: str, new: str) -> str:
@@ -105,6 +106,10 @@ def test_wrong_type_names_key_value_and_type(write_case, old, new, key, expected
         ("[solver]\npcg_max_iterations = 0", "solver.pcg_max_iterations"),
         ('[solver]\npreconditioner = "ilu"', "solver.preconditioner"),
         ("[solver]\ncollision_distance = 1.5", "solver.collision_distance"),
+        ("[solver]\ncollision_distance = 1.0", "solver.collision_distance"),
+        ("[solver]\nre_laplacian = 1.0", "solver.re_laplacian"),
+        ("[solver]\ncourant_max = inf", "solver.courant_max"),
+        ("[solver]\ncompressibility = nan", "solver.compressibility"),
         ("[solver]\nre_laplacian = 0.9", "solver.re_laplacian"),
         ("[fluid]\ndepth = 0.1\nviscosity = -1e-6", "fluid.viscosity"),
         ("[output]\nprobe_rate = 4000.0", "output.probe_rate"),
@@ -123,6 +128,24 @@ def test_out_of_range_names_the_key(write_case, extra, key):
     with pytest.raises(CaseError) as e:
         load_case(write_case("\n".join(out) + "\n" + extra + "\n"))
     assert f"{key} = " in str(e.value), str(e.value)
+
+
+@pytest.mark.parametrize(
+    ("key", "value"),
+    [
+        ("solver.collision_distance", 0.0),
+        ("solver.wall_clearance", 0.0),
+        ("solver.surface_n_low", 0.97),
+        ("solver.re_laplacian", 6.0),
+    ],
+)
+def test_the_ends_of_a_range_the_core_takes_are_taken(write_case, key, value):
+    """A value the core's parameter table accepts passes the case check, and the core takes
+    it: 0 switches the collision and the wall guard off; surface_n_low may equal
+    surface_n_high."""
+    case = load_case(write_case(CASE_2D), set={key: value})
+    sim = create_simulation(case, build_tank(case))
+    assert sim.n_particles > 0
 
 
 def test_missing_required_key_is_named(write_case):

@@ -6,6 +6,7 @@ messages. docs/case-file.md is generated from it (rsmps.casedoc).
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 from dataclasses import dataclass
@@ -31,7 +32,9 @@ ABSENT = _Marker("absent")
 
 @dataclass(frozen=True)
 class Range:
-    """An interval a number must lie in; `None` is unbounded."""
+    """An interval a number must lie in; `None` is unbounded. As in the core's parameter table,
+    NaN is never in a range, and infinity only where the bound on its side is an inclusive
+    infinity."""
 
     low: float | None = None
     low_inclusive: bool = False
@@ -39,14 +42,16 @@ class Range:
     high_inclusive: bool = True
 
     def contains(self, x: float) -> bool:
-        if self.low is not None and (x < self.low or (x == self.low and not self.low_inclusive)):
-            return False
-        return not (
-            self.high is not None
-            and (x > self.high or (x == self.high and not self.high_inclusive))
+        low = -math.inf if self.low is None else self.low
+        high = math.inf if self.high is None else self.high
+        high_inclusive = self.high_inclusive and self.high is not None
+        return (x > low or (self.low_inclusive and x == low)) and (
+            x < high or (high_inclusive and x == high)
         )
 
     def __str__(self) -> str:
+        if self.high is None and self.low is None:
+            return "finite"
         if self.high is None:
             return f"{'>=' if self.low_inclusive else '>'} {self.low:g}"
         if self.low is None:
@@ -55,12 +60,19 @@ class Range:
         hi = "]" if self.high_inclusive else ")"
         return f"in {lo}{self.low:g}, {self.high:g}{hi}"
 
+    @classmethod
+    def of_bounds(cls, low: float, low_inclusive: bool, high: float, high_inclusive: bool) -> Range:
+        """The range of the core's bounds (infinite ends are unbounded)."""
+        return cls(
+            None if low == -math.inf and not low_inclusive else low,
+            low_inclusive,
+            None if high == math.inf and not high_inclusive else high,
+            high_inclusive,
+        )
+
 
 POSITIVE = Range(0.0)
 NON_NEGATIVE = Range(0.0, low_inclusive=True)
-UNIT_INTERVAL = Range(0.0, True, 1.0, True)
-RE_RANGE = Range(1.0, False, 6.0, True)
-"""Effective radii, l0: the core accepts (1, 6]."""
 
 
 @dataclass(frozen=True)
@@ -74,6 +86,44 @@ class Key:
     doc: str
     range: Range | None = None
     choices: tuple[str, ...] | None = None
+
+
+CORE_TABLES_FILE = Path(__file__).with_name("core_tables.json")
+"""The core's parameter and degree-of-freedom tables (`rsmps._rsmps.PARAMS`, `DOFS`), written by
+`make docs` (rsmps.casedoc) and checked against the extension by a test."""
+CORE_TABLES: dict[str, list[dict[str, Any]]] = json.loads(
+    CORE_TABLES_FILE.read_text(encoding="utf-8")
+)
+
+
+def _core_key(p: dict[str, Any]) -> Key:
+    numeric = p["type"] in ("float", "int")
+    return Key(
+        p["type"],
+        p["unit"],
+        p["default"],
+        p["doc"],
+        Range.of_bounds(p["low"], p["low_inclusive"], p["high"], p["high_inclusive"])
+        if numeric
+        else None,
+        tuple(p["choices"]) or None,
+    )
+
+
+def _core_section(section: str) -> dict[str, Key]:
+    """The keys of a case-file section that are the core's parameters, in the table's order."""
+    return {p["key"]: _core_key(p) for p in CORE_TABLES["params"] if p["section"] == section}
+
+
+AT_MOST: dict[str, str] = {
+    p["key"]: p["at_most"] for p in CORE_TABLES["params"] if p["at_most"] is not None
+}
+"""Core parameters bounded by another one: `key` must not exceed `AT_MOST[key]` (same section)."""
+
+DOFS = tuple(d["name"] for d in CORE_TABLES["dofs"])
+"""sway = x, surge = y, heave = z (the seed's names); roll, pitch, yaw about x, y, z."""
+DOFS_2D = tuple(d["name"] for d in CORE_TABLES["dofs"] if d["in_2d"])
+ROTATIONS = frozenset(d["name"] for d in CORE_TABLES["dofs"] if d["rotation"])
 
 
 SCHEMA: dict[str, dict[str, Key]] = {
@@ -100,8 +150,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
             ABSENT,
             "list of boxes {min = [...], max = [...]} filled with fluid (exclusive with depth)",
         ),
-        "density": Key("float", "kg/m^3", 1000.0, "rho", POSITIVE),
-        "viscosity": Key("float", "m^2/s", 1.01e-6, "kinematic viscosity nu", NON_NEGATIVE),
+        **_core_section("fluid"),
         "gravity": Key("float", "m/s^2", 9.81, "magnitude of gravity, along -z", NON_NEGATIVE),
     },
     "particles": {
@@ -111,72 +160,12 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "step": Key("float", "s", 5e-4, "time step dt", POSITIVE),
         "end": Key("float", "s", REQUIRED, "simulated time at which the run stops", POSITIVE),
     },
-    "solver": {
-        "re_number_density": Key(
-            "float", "l0", 2.1, "radius for n, free surface, collision", RE_RANGE
-        ),
-        "re_gradient": Key(
-            "float", "l0", 2.1, "radius for the pressure gradient and divergence", RE_RANGE
-        ),
-        "re_laplacian": Key(
-            "float", "l0", 2.1, "radius for the Laplacian (viscosity, PPE)", RE_RANGE
-        ),
-        "gradient_model": Key(
-            "str",
-            "",
-            "minimum",
-            "pressure gradient: sum (p_j + p_i, seed eq. 3), difference (p_j - p_i), "
-            "minimum (p_j - min p, Koshizuka & Oka 1996)",
-            choices=("sum", "difference", "minimum"),
-        ),
-        "surface_n_low": Key(
-            "float", "n0", 0.8, "n* <= this: surface particle", Range(0.0, False, 1.0)
-        ),
-        "surface_n_high": Key(
-            "float", "n0", 0.97, "n* >= this: interior particle", Range(0.0, False, 1.0)
-        ),
-        "surface_alpha": Key(
-            "float", "", 0.5, "in between: surface when |F| > alpha (seed eq. 6)", NON_NEGATIVE
-        ),
-        "source_gamma": Key("float", "", 0.01, "gamma of the mixed PPE source term", UNIT_INTERVAL),
-        "collision_distance": Key(
-            "float", "l0", 0.85, "pairs closer than this are pushed apart", Range(0.0, False, 1.0)
-        ),
-        "collision_coefficient": Key(
-            "float", "", 0.2, "restitution of the collision model", UNIT_INTERVAL
-        ),
-        "wall_clearance": Key(
-            "float",
-            "l0",
-            0.5,
-            "fluid closer than this to the plane of its nearest wall particle is put back (0: off)",
-            Range(0.0, True, 1.0, False),
-        ),
-        "clamp_negative_pressure": Key("bool", "", True, "p < 0 set to 0 after the solve"),
-        "pcg_tolerance": Key(
-            "float", "", 1e-8, "relative residual |r|/|b| of the PCG", Range(0.0, False, 1.0, False)
-        ),
-        "pcg_max_iterations": Key("int", "", 2000, "PCG iteration limit", Range(1.0, True)),
-        "preconditioner": Key(
-            "str", "", "multigrid", "PCG preconditioner", choices=("jacobi", "multigrid")
-        ),
-        "compressibility": Key(
-            "float", "1/Pa", 4.5e-10, "added to enclosed fluid bodies only", NON_NEGATIVE
-        ),
-        "courant_max": Key("float", "", 1.0, "max |u| dt / l0 before the run stops", POSITIVE),
-    },
+    "solver": _core_section("solver"),
     "motion": {
-        "sway": Key("harmonic", "m", ABSENT, "translation along x (length): see motion.<dof>.*"),
-        "surge": Key("harmonic", "m", ABSENT, "translation along y (width), 3D only"),
-        "heave": Key("harmonic", "m", ABSENT, "translation along z (up)"),
-        "roll": Key("harmonic", "deg", ABSENT, "rotation about x, right-handed, 3D only"),
-        "pitch": Key(
-            "harmonic",
-            "deg",
-            ABSENT,
-            "rotation about y, right-handed: positive pitch lowers the +x end",
-        ),
-        "yaw": Key("harmonic", "deg", ABSENT, "rotation about z, right-handed, 3D only"),
+        **{
+            d["name"]: Key("harmonic", "deg" if d["rotation"] else "m", ABSENT, d["doc"])
+            for d in CORE_TABLES["dofs"]
+        },
         "table": Key(
             "str",
             "",
@@ -294,10 +283,7 @@ HARMONIC: dict[str, Key] = {
 }
 """Keys of the inline table of one harmonic degree of freedom, `[motion] sway = { ... }`."""
 
-DOFS = ("sway", "surge", "heave", "roll", "pitch", "yaw")
-"""sway = x, surge = y, heave = z (the seed's names); roll, pitch, yaw about x, y, z."""
-DOFS_2D = ("sway", "heave", "pitch")
-ROTATIONS = frozenset({"roll", "pitch", "yaw"})
+
 TABLE_COLUMNS = ("t", "x", "y", "z", "roll", "pitch", "yaw")
 """Column names of a motion table: t (s), x, y, z (m), roll, pitch, yaw (deg)."""
 TABLE_COLUMNS_2D = ("t", "x", "z", "pitch")

@@ -17,6 +17,7 @@ from typing import Any
 from rsmps.case_model import Block, Harmonic, Output, Probe, Solver, Tank, Time
 from rsmps.case_schema import (
     ABSENT,
+    AT_MOST,
     DERIVED,
     HARMONIC,
     MAX_STEPS,
@@ -204,12 +205,12 @@ class Validator:
 
     def solver(self, table: Any) -> Solver:
         solver = Solver(**self.filled("solver", "solver", self.section("solver", table)))
-        if not solver.surface_n_low < solver.surface_n_high:
-            raise self.fail(
-                "solver.surface_n_low",
-                solver.surface_n_low,
-                f"must be below solver.surface_n_high = {toml_value(solver.surface_n_high)}",
-            )
+        for key, limit in AT_MOST.items():
+            value, bound = getattr(solver, key), getattr(solver, limit)
+            if value > bound:
+                raise self.fail(
+                    f"solver.{key}", value, f"must be <= solver.{limit} = {toml_value(bound)}"
+                )
         return solver
 
     def output(self, table: Any, time: Time) -> Output:

@@ -14,6 +14,8 @@ use rsmps::run_log::{StepRecord, StepStats};
 use rsmps::{Error, GradientModel, Kind, Params, PreconditionerKind, State, Vector};
 use std::time::{Duration, Instant};
 
+mod tables;
+
 create_exception!(
     _rsmps,
     SolverError,
@@ -918,5 +920,7 @@ fn _rsmps(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(vector_loops, m)?)?;
     m.add("SolverError", m.py().get_type::<SolverError>())?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add("PARAMS", tables::params(m.py())?)?;
+    m.add("DOFS", tables::dofs(m.py())?)?;
     Ok(())
 }

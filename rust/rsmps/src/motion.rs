@@ -1,4 +1,5 @@
-//! Tank motion in six degrees of freedom, its kinematics and the frame forces (SPEC §2).
+//! Tank motion in six degrees of freedom, its kinematics and the frame forces (docs/method.md,
+//! "Tank motion" and "Frame forces").
 //!
 //! The solve runs in the tank-fixed frame, where walls and probes stay put. A tank point at
 //! `ρ = r − pivot` (tank axes) sits in the inertial frame at `X = X_O(t) + R(t) ρ`, with
@@ -50,6 +51,28 @@ impl Dof {
     /// Whether a 2D (x, z) simulation can move this way.
     pub fn in_plane(self) -> bool {
         matches!(self, Dof::Sway | Dof::Heave | Dof::Pitch)
+    }
+
+    /// Whether this is a rotation (amplitudes in rad here, in degrees in a case file).
+    pub fn is_rotation(self) -> bool {
+        matches!(self, Dof::Roll | Dof::Pitch | Dof::Yaw)
+    }
+
+    /// Its column in a motion table: `x`, `y`, `z`, `roll`, `pitch`, `yaw`.
+    pub fn column(self) -> &'static str {
+        ["x", "y", "z", "roll", "pitch", "yaw"][self.index()]
+    }
+
+    /// One line: what it is (the case file's documentation of the key).
+    pub fn doc(self) -> &'static str {
+        match self {
+            Dof::Sway => "translation along x (length): see motion.<dof>.*",
+            Dof::Surge => "translation along y (width), 3D only",
+            Dof::Heave => "translation along z (up)",
+            Dof::Roll => "rotation about x, right-handed, 3D only",
+            Dof::Pitch => "rotation about y, right-handed: positive pitch lowers the +x end",
+            Dof::Yaw => "rotation about z, right-handed, 3D only",
+        }
     }
 }
 
