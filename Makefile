@@ -50,7 +50,7 @@ fmt: $(STAMP)
 docs: $(STAMP)
 	PYTHONPATH=python $(PY) -m rsmps.casedoc
 
-## bench: SPEC §7 benchmarks B1 and B2, printing their figures
+## bench: the benchmarks B1 and B2 (docs/method.md, "Benchmarks"), printing their figures
 bench: dev
 	$(PY) -m rsmps.bench B1 B2
 

@@ -100,7 +100,8 @@ impl<const D: usize> CellGrid<D> {
         // Counting sort by cell, stable (by index within a cell), in `p` pieces of consecutive
         // particles: each piece counts its cells into its own row of `piece_counts`, the rows
         // become each piece's first slot per cell, and each piece scatters its particles. The
-        // result is the serial sort's for any `p` (the serial passes took 10 ms at B3).
+        // result is the serial sort's for any `p` (serial, the passes are a visible part of a
+        // B3 step).
         let cells = self.counts.len();
         let p = rayon::current_num_threads()
             .clamp(1, 16)

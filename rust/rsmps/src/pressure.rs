@@ -307,6 +307,7 @@ fn pressure_row<const D: usize>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::{Params, Simulation};
 
     /// Rows of random points in a box joined within `radius` (a random geometric graph: chains,
     /// islands and loops in every direction of the row order), as the matrix structure, and
@@ -406,5 +407,85 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// The assembly writes the pressure matrix twice: by its upper triangle (`f64`), the PCG's
+    /// operator, and in full rows (`f32`) for the preconditioner, which keep the entries of the
+    /// neighbours within the kept radius (those larger than the kernel's value there: it falls
+    /// with the distance) and lump the rest onto the diagonal, every row sum unchanged. On a
+    /// disordered 2D block of fluid (its edge the free surface).
+    #[test]
+    fn the_preconditioners_rows_are_the_matrix_with_the_far_entries_lumped() {
+        let l0 = 0.01;
+        let mut rnd = crate::test_rng::uniform(5);
+        let pos: Vec<Vector<2>> = (0..400)
+            .map(|k| {
+                let jitter = Vector::<2>::new(rnd() - 0.5, rnd() - 0.5) * 0.3 * l0;
+                Vector::<2>::new((k % 20) as f64 * l0, (k / 20) as f64 * l0) + jitter
+            })
+            .collect();
+        let n = pos.len();
+        let params = Params::new(l0, 1e-4, Vector::<2>::new(0.0, -9.81));
+        let (lo, hi) = (Vector::<2>::repeat(-0.1), Vector::<2>::repeat(0.3));
+        let kind = vec![Kind::Fluid; n];
+        let mut sim =
+            Simulation::new(params, pos, vec![Vector::<2>::zeros(); n], kind, lo, hi).unwrap();
+        sim.step().unwrap();
+        let m = &sim.workspace().system.matrix;
+        let n = m.n();
+        assert!(n > 100, "unknowns {n}");
+        // The full matrix from its upper triangle.
+        let mut full = vec![std::collections::BTreeMap::<u32, f64>::new(); n];
+        for (r, row) in full.iter_mut().enumerate() {
+            row.insert(r as u32, m.upper.diagonal()[r]);
+        }
+        for r in 0..n {
+            let (uc, uv) = m.upper.row(r);
+            for (&j, &v) in uc.iter().zip(uv).filter(|(_, &v)| v != 0.0) {
+                assert!(j as usize > r);
+                full[r].insert(j, v);
+                full[j as usize].insert(r as u32, v);
+            }
+        }
+        // The Laplacian's `2D / (n0 λ)` in 2D.
+        let c = 4.0 / (sim.constants().n0_laplacian * sim.constants().lambda);
+        let re = sim.params().re_laplacian * l0;
+        let radius = sim.workspace().multigrid.params().kept_radius * l0;
+        assert!(radius < re);
+        let least_kept = c * crate::kernel::weight(radius, re);
+        let (mut kept, mut lumped) = (0, 0);
+        for (r, want) in full.iter().enumerate() {
+            let (cols, vals) = m.rows.row(r);
+            assert_eq!(cols[0] as usize, r);
+            let got: std::collections::BTreeMap<u32, f32> = cols[1..]
+                .iter()
+                .zip(&vals[1..])
+                .filter(|(_, &v)| v != 0.0)
+                .map(|(&j, &v)| (j, v))
+                .collect();
+            let (mut lumped_sum, mut kept_here) = (0.0, 0);
+            for (&j, &v) in want.iter().filter(|(&j, _)| j as usize != r) {
+                if -v > least_kept {
+                    assert_eq!(got.get(&j), Some(&(v as f32)), "row {r}, column {j}");
+                    kept_here += 1;
+                } else {
+                    assert_eq!(got.get(&j), None, "row {r}, column {j}: {v}");
+                    lumped_sum += v;
+                    lumped += 1;
+                }
+            }
+            assert_eq!(got.len(), kept_here, "row {r}");
+            kept += kept_here;
+            let diag = f64::from(vals[0]);
+            let want_diag = m.upper.diagonal()[r] + lumped_sum;
+            assert!(
+                (diag - want_diag).abs() <= 1e-6 * want_diag.abs(),
+                "row {r}: {diag} against {want_diag}"
+            );
+        }
+        assert!(
+            kept > 2 * n && lumped > n / 2,
+            "{kept} kept, {lumped} lumped"
+        );
     }
 }

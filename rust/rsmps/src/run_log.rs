@@ -76,7 +76,8 @@ pub struct StepStats {
     pub seconds: PhaseTimes,
 }
 
-/// The pressure solve of one step, kept for the caller (SPEC §6: PCG iterations per step).
+/// The pressure solve of one step, kept for the caller (the run reports the PCG iterations of
+/// every step).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct StepRecord {
     /// The step's number: 1 for the step from t = 0 to Δt.

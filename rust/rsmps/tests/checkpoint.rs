@@ -1,4 +1,4 @@
-//! Checkpoint and restart are bitwise (SPEC §8): 80 steps straight through against 40 steps, a
+//! Checkpoint and restart are bitwise: 80 steps straight through against 40 steps, a
 //! checkpoint, a fresh simulation restored from it and 40 more steps, with other thread counts
 //! on either side of the split. The particles are re-sorted by cell at step 50, after the split.
 

@@ -63,13 +63,10 @@ pub fn each_row_scalar<V: Copy + Into<f64>>(
 }
 
 /// Entries ahead of the row being summed at which the AVX2 loop prefetches the columns and
-/// values (2 KiB of columns ahead). The hardware prefetchers of the development machine (a KVM
-/// guest) leave the product at 65–75 % of the triad's bandwidth; with this software prefetch
-/// (`tank_bench`, three alternating runs each): B3 product 11.2 / 13.8 / 13.1 → 9.3 / 9.0 /
-/// 9.8 ms (90–95 % of the triad), preconditioner application 27.8 / 25.0 / 24.9 → 16.9 / 16.6 /
-/// 20.9 ms, solve 0.66 / 0.79 / 0.88 → 0.61 / 0.56 / 0.56 s per step; B2 solve 69.0 / 58.6 /
-/// 62.3 → 53.1 / 53.4 / 60.8 ms (in a slow hour of the machine). 256 to 2,048 entries ahead
-/// measured alike. Bitwise the same sums.
+/// values (2 KiB of columns ahead). The hardware prefetchers alone leave the product well short
+/// of the triad's bandwidth on the machines measured; with this software prefetch it comes close
+/// to it (docs/performance.md, the roofline). Anything from 256 to 2,048 entries ahead does as
+/// well. The sums are bitwise the same.
 const PREFETCH_AHEAD: usize = 512;
 
 /// Prefetches into L1 the columns and values of the entries `range` of a matrix in compressed

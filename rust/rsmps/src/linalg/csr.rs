@@ -47,9 +47,8 @@ impl Entry for f32 {
 /// in chunks of 4 and then its remainder ([`chunk_sums::each_row`]), and in a disordered
 /// particle arrangement the row lengths, and so the remainder's trip count, vary from row to
 /// row, a mispredicted branch or two per row. Padded, every row is whole chunks (the remainder
-/// loop never runs): on the B2 tank with its fluid jittered by 0.2 l0 the solve takes 20 % less
-/// (92 → 74 ms per step, median of 5) for 4 % more bytes, the same at rest (+7 % bytes). Any CSR
-/// matrix still works; padding only makes it faster.
+/// loop never runs): in a disordered flow the solve takes about a fifth less for a few per cent
+/// more bytes. Any CSR matrix still works; padding only makes it faster.
 pub const ROW_MULTIPLE: usize = 4;
 
 /// The stored length of a row of `len` entries.

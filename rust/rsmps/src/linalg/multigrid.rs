@@ -832,7 +832,7 @@ mod tests {
 
     /// The K-cycle takes fewer PCG iterations than the V-cycle on a problem deep enough (five
     /// levels) for level 2 not to be the coarsest, more so from level 1, and gives the same
-    /// answer (26, 22 and 20 iterations when written).
+    /// answer.
     #[test]
     fn k_cycle_takes_fewer_iterations_than_the_v_cycle() {
         let (a, coords) = poisson(64);
