@@ -146,8 +146,6 @@ pub struct Particles<const D: usize> {
     pub solution: Vec<f64>,
     pub number_density: Vec<f64>,
     pub surface: Vec<bool>,
-    /// A passive scalar each particle carries (0 at the start).
-    pub tracer: Vec<f64>,
     /// For each dummy particle the wall particle whose pressure it carries (`u32::MAX` for
     /// fluid and wall particles, and for a dummy with no wall particle near it).
     pub wall_of: Vec<u32>,
@@ -173,7 +171,6 @@ impl<const D: usize> Particles<D> {
             solution: vec![0.0; n],
             number_density: vec![0.0; n],
             surface: vec![false; n],
-            tracer: vec![0.0; n],
             wall_of: vec![u32::MAX; n],
             order: (0..n as u32).collect(),
             ..Default::default()
@@ -182,7 +179,7 @@ impl<const D: usize> Particles<D> {
 
     /// The arrays a step carries to the next, by their names in a checkpoint. Besides these a
     /// step reads the storage `order` and the kinds (see `checkpoint`).
-    pub fn carried(&self) -> [(&'static str, Column<'_, D>); 7] {
+    pub fn carried(&self) -> [(&'static str, Column<'_, D>); 6] {
         [
             ("positions", Column::Vectors(&self.positions)),
             ("velocities", Column::Vectors(&self.velocities)),
@@ -190,12 +187,11 @@ impl<const D: usize> Particles<D> {
             ("solution", Column::Reals(&self.solution)),
             ("number_density", Column::Reals(&self.number_density)),
             ("free_surface", Column::Flags(&self.surface)),
-            ("tracer", Column::Reals(&self.tracer)),
         ]
     }
 
     /// [`carried`](Self::carried), to write (the same names, in the same order).
-    pub fn carried_mut(&mut self) -> [(&'static str, ColumnMut<'_, D>); 7] {
+    pub fn carried_mut(&mut self) -> [(&'static str, ColumnMut<'_, D>); 6] {
         [
             ("positions", ColumnMut::Vectors(&mut self.positions)),
             ("velocities", ColumnMut::Vectors(&mut self.velocities)),
@@ -203,7 +199,6 @@ impl<const D: usize> Particles<D> {
             ("solution", ColumnMut::Reals(&mut self.solution)),
             ("number_density", ColumnMut::Reals(&mut self.number_density)),
             ("free_surface", ColumnMut::Flags(&mut self.surface)),
-            ("tracer", ColumnMut::Reals(&mut self.tracer)),
         ]
     }
 
