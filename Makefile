@@ -6,7 +6,7 @@ CASE    ?= cases/dam_break_2d.toml
 OUT     ?= runs/demo
 PYDEPS  := maturin numpy h5py pytest ruff mypy matplotlib hypothesis vtk
 
-.PHONY: demo dev test test-fast test-slow lint fmt bench docs clean
+.PHONY: demo dev check test test-slow lint fmt bench docs clean
 
 $(PY):
 	python3 -m venv $(VENV)
@@ -24,6 +24,11 @@ dev: $(STAMP)
 demo: dev
 	$(PY) -m rsmps run $(CASE) --out $(OUT)
 	@echo "results: $(OUT)/results.h5 (probe histories under /probes)"
+
+## check: the edit-test loop: lints, the core's unit tests, the Python tests under a second each
+check: dev lint
+	cargo test --release -p rsmps --lib -q
+	$(PY) -m pytest -q -m "not slow and not heavy"
 
 ## test: everything CI runs: lints, Rust tests, Python tests
 test: dev lint

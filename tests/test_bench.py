@@ -16,6 +16,8 @@ from conftest import ROOT
 from rsmps.case import load_case
 from rsmps.geometry import count_particles
 
+pytestmark = pytest.mark.heavy
+
 pytest.importorskip("rsmps._rsmps")
 
 

@@ -195,6 +195,7 @@ def test_run_progress_line_quiet_and_verbose(write_case, tmp_path, mode):
         assert "Courant" not in r.stderr and "rsmps: snapshot" not in r.stderr
 
 
+@pytest.mark.heavy
 def test_entry_point_and_python_m_both_work(tmp_path):
     script = Path(sys.executable).parent / "rsmps"
     if not script.is_file():

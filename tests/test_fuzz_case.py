@@ -208,6 +208,7 @@ def small_memory(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr("rsmps.case_schema.MAX_MEMORY_BYTES", MAX_PARTICLES * 1024)
 
 
+@pytest.mark.heavy
 @FUZZ
 @given(text=case_texts())
 def test_malformed_case_files_give_case_errors_only(tmp_path_factory, small_memory, text):
@@ -231,6 +232,7 @@ def test_malformed_case_files_give_case_errors_only(tmp_path_factory, small_memo
         assert len(errors) == 1 and errors[0].startswith("rsmps: error: "), err
 
 
+@pytest.mark.heavy
 @FUZZ
 @given(
     dim=st.sampled_from([2, 3]),

@@ -35,6 +35,7 @@ def test_seed_tank_has_the_papers_fluid_count():
     assert counts.total == 750_825
 
 
+@pytest.mark.heavy
 def test_seed_tank_positions_are_unique_and_ordered():
     p = build_tank(load_case(SEED))
     assert p.positions.shape == (750_825, 3) and p.positions.dtype == np.float64

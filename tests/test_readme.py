@@ -22,6 +22,7 @@ def readme_block(heading: str) -> str:
     return m.group(1)
 
 
+@pytest.mark.heavy
 def test_python_api_example_runs_as_written(tmp_path):
     pytest.importorskip("rsmps._rsmps", reason="the Rust extension is not built")
     pytest.importorskip("matplotlib", reason="the example plots with matplotlib")

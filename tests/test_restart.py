@@ -21,6 +21,8 @@ from conftest import CASE_2D, CASE_3D, ROOT
 from rsmps.checkpoint import read_checkpoint
 from rsmps.snapshots import FILE_NAME, read_snapshot, snapshot_times
 
+pytestmark = pytest.mark.heavy
+
 pytest.importorskip("rsmps._rsmps")
 
 OUTPUT = "\n[output]\nsnapshot_interval = 0.05\ncheckpoint_interval = 0.05\n"

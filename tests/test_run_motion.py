@@ -46,6 +46,7 @@ def motion_case(phase: float) -> str:
     )
 
 
+@pytest.mark.heavy
 @pytest.mark.parametrize(("phase", "sign"), [(0.0, 1.0), (180.0, -1.0)])
 def test_sway_pushes_the_liquid_against_the_trailing_wall(write_case, tmp_path, phase, sign):
     write_case("t,x\n0.0,0.0\n1.0,0.0\n", name="zero.csv")

@@ -149,6 +149,7 @@ def vtk_read_steps(path) -> list[dict[str, object]]:
     return out
 
 
+@pytest.mark.heavy
 @pytest.mark.parametrize("dim", [2, 3])
 def test_vtk_reads_every_step_with_its_values(tmp_path, write_case, dim):
     path, sims = write_fake(tmp_path, write_case, dim, steps=4)

@@ -12,6 +12,8 @@ from rsmps.geometry import build_tank
 from rsmps.snapshots import nearest_snapshot, read_snapshot, snapshot_times
 from test_cli import rsmps
 
+pytestmark = pytest.mark.heavy
+
 pytest.importorskip("rsmps._rsmps", reason="the Rust extension is not built")
 
 BOX_2D = """

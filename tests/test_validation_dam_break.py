@@ -19,6 +19,8 @@ from conftest import ROOT, data_dir, save_plot
 from rsmps.geometry import build_tank
 from rsmps.run import create_simulation
 
+pytestmark = pytest.mark.heavy
+
 pytest.importorskip("rsmps._rsmps")
 
 T_MIN, T_MAX, DELAY_MAX = 0.5, 2.6, 0.4

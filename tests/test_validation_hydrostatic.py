@@ -17,6 +17,8 @@ from conftest import ROOT, save_plot
 from rsmps.geometry import build_tank
 from rsmps.run import create_simulation
 
+pytestmark = pytest.mark.heavy
+
 pytest.importorskip("rsmps._rsmps")
 
 

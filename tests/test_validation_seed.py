@@ -35,6 +35,8 @@ from rsmps.run import create_simulation
 from rsmps.studies.seed import HEIGHTS, PHASE_CASES, SWAY_CASE, count_peaks, seed_findings, smooth
 from rsmps.study import study
 
+pytestmark = pytest.mark.heavy
+
 pytest.importorskip("rsmps._rsmps")
 
 SEED = ROOT / "cases" / "seed"

@@ -23,6 +23,8 @@ import pytest
 import rsmps
 from conftest import ROOT, data_dir, save_plot
 
+pytestmark = pytest.mark.heavy
+
 pytest.importorskip("rsmps._rsmps")
 
 # Peaks of the experimental file (its rows sorted by time), one per impact, +-0.3 s windows.

@@ -33,6 +33,8 @@ import pytest
 import rsmps
 from conftest import ROOT, data_dir, save_plot
 
+pytestmark = pytest.mark.heavy
+
 pytest.importorskip("rsmps._rsmps")
 
 END = 2.0

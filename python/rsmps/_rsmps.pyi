@@ -7,6 +7,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
+    "DOFS",
+    "PARAMS",
     "Simulation",
     "SolverError",
     "__version__",
@@ -15,6 +17,11 @@ __all__ = [
     "vector_loops",
 ]
 __version__: str
+PARAMS: tuple[dict[str, Any], ...]
+"""The core's parameter table: one dict per parameter (key, section, type, unit, default, low,
+low_inclusive, high, high_inclusive, choices, at_most, doc)."""
+DOFS: tuple[dict[str, Any], ...]
+"""The motion's degrees of freedom: one dict each (name, column, rotation, in_2d, doc)."""
 
 class SolverError(RuntimeError):
     """Numerical trouble; the message names time, step, particle and value."""
