@@ -43,9 +43,9 @@ def measure_bandwidth(sim: Any, threads: int | None) -> dict[str, Any]:
     and one over 3 x 256 MiB (main memory). Bytes counted as STREAM does (module docs of
     `rust/rsmps/src/bandwidth.rs`).
     """
-    from rsmps._rsmps import stream_triad
+    from rsmps._rsmps import matvec_rate, stream_triad
 
-    mv_bytes, mv_s = sim.matvec_rate(20)
+    mv_bytes, mv_s = matvec_rate(sim, 20)
     same_bytes, same_s = stream_triad(max(1, int(mv_bytes / 24)), 20, threads)
     big_bytes, big_s = stream_triad(LARGE_TRIAD_ELEMENTS, 5, threads)
     mv, same, big = mv_bytes / mv_s / 1e9, same_bytes / same_s / 1e9, big_bytes / big_s / 1e9
