@@ -131,26 +131,44 @@ def test_restart_rejects_another_case(write_case, tmp_path):
 
 
 def test_restart_reads_the_checkpoints_of_format_1(write_case, tmp_path):
-    """A format-1 checkpoint has no `solution` (the warm start of the next pressure solve; the
-    stored pressure starts it instead): it still restores, and its run completes; in format 2
-    the key is required."""
+    """A checkpoint file of format 1 restores, and its run completes, whether its core state is
+    of format 2 (the layout of a format-2 file) or of format 1, which has no `solution` (the warm
+    start of the next pressure solve; the stored pressure starts it instead). A core state of
+    format 2 needs the key; a file of a format above this rsmps's is refused."""
+    from rsmps._rsmps import CHECKPOINT_FORMAT
+
     path = write_case(STATIC_2D)
     out = tmp_path / "run"
     first = rsmps.run(rsmps.load_case(path, end=0.1), out, progress=False, threads=1)
     ckpt = out / "checkpoint.h5"
     with h5py.File(ckpt, "r") as f:
+        assert f.attrs["format"] == f["core/format"][()] == CHECKPOINT_FORMAT == 2
         solution, pressure = f["core/solution"][()], f["core/pressure"][()]
     assert (solution < 0).any() and not np.array_equal(solution, pressure)
+    written = ckpt.read_bytes()
+
+    def restart() -> rsmps.Result:
+        case = rsmps.load_case(path, end=0.15)
+        return rsmps.run(case, out, progress=False, restart=True, threads=1)
+
     with h5py.File(ckpt, "r+") as f:
+        f.attrs["format"] = CHECKPOINT_FORMAT + 1
+    with pytest.raises(rsmps.RsmpsError, match="checkpoint format 3, this rsmps reads 1 to 2"):
+        restart()
+    with h5py.File(ckpt, "r+") as f:
+        f.attrs["format"] = 1
+    result = restart()
+    assert result.status == "completed" and result.steps > first.steps
+    ckpt.write_bytes(written)
+    with h5py.File(ckpt, "r+") as f:
+        f.attrs["format"] = 1
         del f["core/solution"]
     with pytest.raises(rsmps.CaseError, match='missing key "solution"'):
-        rsmps.run(rsmps.load_case(path, end=0.15), out, progress=False, restart=True, threads=1)
+        restart()
     with h5py.File(ckpt, "r+") as f:
         del f["core/format"]
         f["core/format"] = 1
-    result = rsmps.run(
-        rsmps.load_case(path, end=0.15), out, progress=False, restart=True, threads=1
-    )
+    result = restart()
     assert result.status == "completed" and result.steps > first.steps
 
 

@@ -7,6 +7,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
+    "CHECKPOINT_FORMAT",
     "Simulation",
     "SolverError",
     "__version__",
@@ -16,6 +17,8 @@ __all__ = [
     "vector_loops",
 ]
 __version__: str
+CHECKPOINT_FORMAT: int
+"""The format of `Simulation.checkpoint()` and of the checkpoint file that holds it."""
 
 class SolverError(RuntimeError):
     """Numerical trouble; the message names time, step, particle and value."""

@@ -2,9 +2,10 @@
 
 Layout:
 
-- root attributes: `format` (1), `version`, `time` (s), `step`, `motion_digest` (SHA-256 of the
-  motion handed to the core, so that a motion table whose file changed is noticed); dataset
-  `case`: the resolved case as JSON text, as in results.h5.
+- root attributes: `format` (`rsmps._rsmps.CHECKPOINT_FORMAT`, the number `/core/format` holds
+  too), `version`, `time` (s), `step`, `motion_digest` (SHA-256 of the motion handed to the
+  core, so that a motion table whose file changed is noticed); dataset `case`: the resolved case
+  as JSON text, as in results.h5.
 - `/core/<key>`: `Simulation.checkpoint()` (docs/core-api.md), one dataset per key: positions,
   velocities, pressures, the last solution of the pressure equation (the warm start of the next
   solve), storage order, step counter, probe clock and pending samples, totals.
@@ -13,6 +14,9 @@ Layout:
   `SnapshotWriter.position()` (snapshots written, next due time). The run loop drains the
   core's probe and step buffers into the files before it checkpoints, so nothing sits in a
   Python-side buffer.
+
+A file of format 1 has this layout, and a `/core/format` of its own (1 or 2) that
+`Simulation.restore` reads.
 
 A checkpoint is written to `checkpoint.h5.tmp`, synced to disk and renamed over `checkpoint.h5`
 (atomic on POSIX): a crash or `kill` leaves the previous checkpoint or the new one, never half of
@@ -39,7 +43,6 @@ if TYPE_CHECKING:
     from rsmps.case_model import Case
 
 FILE_NAME = "checkpoint.h5"
-FORMAT = 1
 MAY_CHANGE = ("time.end", "output.checkpoint_interval")
 """Case keys a restart may change: neither affects the steps already taken."""
 
@@ -78,6 +81,13 @@ def motion_digest(case: Case) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
+def checkpoint_format() -> int:
+    """The format this rsmps writes, `rsmps._rsmps.CHECKPOINT_FORMAT`; it reads 1 to this."""
+    from rsmps.run import _extension  # rsmps.run imports this module
+
+    return int(_extension().CHECKPOINT_FORMAT)
+
+
 def write_checkpoint(
     out_dir: Path,
     sim: Simulation,
@@ -91,7 +101,7 @@ def write_checkpoint(
     tmp = path.with_name(path.name + ".tmp")
     state = sim.checkpoint()
     with h5py.File(tmp, "w") as f:
-        f.attrs["format"] = FORMAT
+        f.attrs["format"] = checkpoint_format()
         f.attrs["version"] = __version__
         f.attrs["time"] = float(sim.time)
         f.attrs["step"] = int(sim.step_count)
@@ -123,11 +133,12 @@ def read_checkpoint(out_dir: str | Path) -> Checkpoint:
     path = Path(out_dir) / FILE_NAME
     if not path.is_file():
         raise RsmpsError(f"{out_dir}: no {FILE_NAME} to restart from")
+    newest = checkpoint_format()
     try:
         with h5py.File(path, "r") as f:
-            if int(f.attrs["format"]) != FORMAT:
+            if not 1 <= int(f.attrs["format"]) <= newest:
                 raise RsmpsError(
-                    f"{path}: checkpoint format {f.attrs['format']}, this rsmps reads {FORMAT}"
+                    f"{path}: checkpoint format {f.attrs['format']}, this rsmps reads 1 to {newest}"
                 )
             return Checkpoint(
                 path=path,

@@ -21,6 +21,7 @@ fn _rsmps(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(bench::compute_seconds, m)?)?;
     m.add_function(wrap_pyfunction!(bench::vector_loops, m)?)?;
     m.add_function(wrap_pyfunction!(bench::matvec_rate, m)?)?;
+    m.add("CHECKPOINT_FORMAT", state::CHECKPOINT_FORMAT)?;
     m.add("SolverError", m.py().get_type::<errors::SolverError>())?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

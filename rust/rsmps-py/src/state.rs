@@ -1,5 +1,6 @@
 //! The checkpoint dict of `Simulation.checkpoint` / `restore` (docs/core-api.md) as the core's
-//! `State`, and the per-step records as arrays.
+//! `State`: the keys of [`keys`], which both directions and the unknown-key check walk, and the
+//! carried per-particle arrays (`Particles::carried`, by their names).
 
 use crate::simulation::array2;
 use numpy::ndarray::Array2;
@@ -10,56 +11,118 @@ use pyo3::types::PyDict;
 use rsmps::particles::{Column, Particles, Values};
 use rsmps::run_log::{StepRecord, StepStats};
 use rsmps::{State, Vector};
+use std::mem::take;
 
-/// Version of the `Simulation.checkpoint()` dict layout. Format 2 added `solution` (the PCG's
-/// warm start); `restore` still reads format 1, whose pressure then starts the first solve, as
-/// it did before.
-const CHECKPOINT_FORMAT: u32 = 2;
+/// The checkpoint format: of the dict (its `format` key) and of the checkpoint file that holds
+/// it (python/rsmps/checkpoint.py, as `rsmps._rsmps.CHECKPOINT_FORMAT`). `restore` reads it and
+/// format 1, which has no `solution`: its `pressure` starts the first pressure solve.
+pub(crate) const CHECKPOINT_FORMAT: u32 = 2;
 
-/// The keys of the `Simulation.checkpoint()` dict (docs/core-api.md) besides the carried
-/// per-particle arrays (`Particles::carried`, by their names), all required by `restore` (but
-/// `solution` in format 1).
-const STATE_KEYS: &[&str] = &[
-    "format",
-    "dimension",
-    "time_step",
-    "step_count",
-    "order",
-    "probe_interval",
-    "probe_next",
-    "probe_times",
-    "probe_values",
-    "probe_validity",
-    "log_step",
-    "log_pcg_iterations",
-    "log_pcg_residual",
-    "last_pcg_iterations",
-    "last_pcg_residual",
-    "last_unknowns",
-    "last_surface_particles",
-    "last_enclosed_particles",
-    "last_courant",
-    "total_steps",
-    "total_pcg_iterations",
-];
+/// What a key of the dict holds, and where it goes in `State` (by the field's accessor).
+enum Key<const D: usize> {
+    /// `CHECKPOINT_FORMAT`; read: 1 or `CHECKPOINT_FORMAT`.
+    Format,
+    /// `D`; read: must be this simulation's.
+    Dimension,
+    /// An int.
+    Int(fn(&mut State<D>) -> &mut u64),
+    /// An int, a count.
+    Count(fn(&mut State<D>) -> &mut usize),
+    /// A float.
+    Real(fn(&mut State<D>) -> &mut f64),
+    /// A 1-d uint32 array.
+    Indices(fn(&mut State<D>) -> &mut Vec<u32>),
+    /// A 1-d float64 array.
+    Reals(fn(&mut State<D>) -> &mut Vec<f64>),
+    /// A (samples, probes) float64 array, row-major in `State`.
+    Samples(fn(&mut State<D>) -> &mut Vec<f64>),
+    /// A column of the per-step records (`State::step_log`), a 1-d array.
+    Log(LogColumn),
+}
 
+/// The columns of the per-step records, as in [`log_arrays`].
+#[derive(Clone, Copy)]
+enum LogColumn {
+    /// int64
+    Step,
+    /// int64
+    PcgIterations,
+    /// float64
+    PcgResidual,
+}
+
+/// The keys of the dict besides the carried arrays, all required, in the order `restore` reads
+/// them (`format` first: it decides which key the `solution` is read from).
+fn keys<const D: usize>() -> [(&'static str, Key<D>); 21] {
+    [
+        ("format", Key::Format),
+        ("dimension", Key::Dimension),
+        ("time_step", Key::Real(|s| &mut s.time_step)),
+        ("step_count", Key::Int(|s| &mut s.step_count)),
+        ("order", Key::Indices(|s| &mut s.order)),
+        ("probe_interval", Key::Real(|s| &mut s.probe_interval)),
+        ("probe_next", Key::Real(|s| &mut s.probe_next)),
+        ("probe_times", Key::Reals(|s| &mut s.probe_times)),
+        ("probe_values", Key::Samples(|s| &mut s.probe_values)),
+        ("probe_validity", Key::Samples(|s| &mut s.probe_validity)),
+        ("log_step", Key::Log(LogColumn::Step)),
+        ("log_pcg_iterations", Key::Log(LogColumn::PcgIterations)),
+        ("log_pcg_residual", Key::Log(LogColumn::PcgResidual)),
+        (
+            "last_pcg_iterations",
+            Key::Count(|s| &mut s.last.pcg_iterations),
+        ),
+        ("last_pcg_residual", Key::Real(|s| &mut s.last.pcg_residual)),
+        ("last_unknowns", Key::Count(|s| &mut s.last.unknowns)),
+        (
+            "last_surface_particles",
+            Key::Count(|s| &mut s.last.surface_particles),
+        ),
+        (
+            "last_enclosed_particles",
+            Key::Count(|s| &mut s.last.enclosed_particles),
+        ),
+        ("last_courant", Key::Real(|s| &mut s.last.courant)),
+        ("total_steps", Key::Int(|s| &mut s.total_steps)),
+        (
+            "total_pcg_iterations",
+            Key::Int(|s| &mut s.total_pcg_iterations),
+        ),
+    ]
+}
+
+/// `s` as the dict of `Simulation.checkpoint()`; `probes`: the columns of the sample arrays.
 pub(crate) fn state_to_dict<'py, const D: usize>(
     py: Python<'py>,
-    s: State<D>,
+    mut s: State<D>,
     probes: usize,
 ) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
-    let k = s.probe_times.len();
-    let samples = |v: Vec<f64>| {
-        Array2::from_shape_vec((k, probes), v)
-            .expect("samples × probes")
-            .into_pyarray(py)
-    };
-    d.set_item("format", CHECKPOINT_FORMAT)?;
-    d.set_item("dimension", D)?;
-    d.set_item("time_step", s.time_step)?;
-    d.set_item("step_count", s.step_count)?;
-    d.set_item("order", s.order.into_pyarray(py))?;
+    let samples = s.probe_times.len();
+    let (mut steps, mut iterations, mut residuals) = log_arrays(&s.step_log);
+    for (key, k) in keys::<D>() {
+        match k {
+            Key::Format => d.set_item(key, CHECKPOINT_FORMAT)?,
+            Key::Dimension => d.set_item(key, D)?,
+            Key::Int(f) => d.set_item(key, *f(&mut s))?,
+            Key::Count(f) => d.set_item(key, *f(&mut s))?,
+            Key::Real(f) => d.set_item(key, *f(&mut s))?,
+            Key::Indices(f) => d.set_item(key, take(f(&mut s)).into_pyarray(py))?,
+            Key::Reals(f) => d.set_item(key, take(f(&mut s)).into_pyarray(py))?,
+            Key::Samples(f) => {
+                let v = take(f(&mut s));
+                let a = Array2::from_shape_vec((samples, probes), v).expect("samples × probes");
+                d.set_item(key, a.into_pyarray(py))?
+            }
+            Key::Log(LogColumn::Step) => d.set_item(key, take(&mut steps).into_pyarray(py))?,
+            Key::Log(LogColumn::PcgIterations) => {
+                d.set_item(key, take(&mut iterations).into_pyarray(py))?
+            }
+            Key::Log(LogColumn::PcgResidual) => {
+                d.set_item(key, take(&mut residuals).into_pyarray(py))?
+            }
+        }
+    }
     for (name, values) in s.particles {
         match values {
             Values::Vectors(v) => d.set_item(name, array2::<D>(py, &v))?,
@@ -67,27 +130,11 @@ pub(crate) fn state_to_dict<'py, const D: usize>(
             Values::Flags(v) => d.set_item(name, v.into_pyarray(py))?,
         }
     }
-    d.set_item("probe_interval", s.probe_interval)?;
-    d.set_item("probe_next", s.probe_next)?;
-    d.set_item("probe_times", s.probe_times.into_pyarray(py))?;
-    d.set_item("probe_values", samples(s.probe_values))?;
-    d.set_item("probe_validity", samples(s.probe_validity))?;
-    let (steps, iterations, residuals) = log_arrays(&s.step_log);
-    d.set_item("log_step", steps.into_pyarray(py))?;
-    d.set_item("log_pcg_iterations", iterations.into_pyarray(py))?;
-    d.set_item("log_pcg_residual", residuals.into_pyarray(py))?;
-    let l = s.last;
-    d.set_item("last_pcg_iterations", l.pcg_iterations)?;
-    d.set_item("last_pcg_residual", l.pcg_residual)?;
-    d.set_item("last_unknowns", l.unknowns)?;
-    d.set_item("last_surface_particles", l.surface_particles)?;
-    d.set_item("last_enclosed_particles", l.enclosed_particles)?;
-    d.set_item("last_courant", l.courant)?;
-    d.set_item("total_steps", s.total_steps)?;
-    d.set_item("total_pcg_iterations", s.total_pcg_iterations)?;
     Ok(d)
 }
 
+/// The per-step records as the arrays `(step, pcg_iterations, pcg_residual)` of
+/// `Simulation.take_step_log` and of the dict's `log_*` keys.
 pub(crate) fn log_arrays(log: &[StepRecord]) -> (Vec<i64>, Vec<i64>, Vec<f64>) {
     (
         log.iter().map(|r| r.step as i64).collect(),
@@ -96,12 +143,56 @@ pub(crate) fn log_arrays(log: &[StepRecord]) -> (Vec<i64>, Vec<i64>, Vec<f64>) {
     )
 }
 
+/// Puts one log column's `values` into the records `log` by `set`: the first column read sizes
+/// them (its length kept in `len`), the others must match.
+fn fill_log<T>(
+    log: &mut Vec<StepRecord>,
+    len: &mut Option<usize>,
+    values: Vec<T>,
+    set: impl Fn(&mut StepRecord, T) -> Result<(), &'static str>,
+) -> Result<(), &'static str> {
+    if *len.get_or_insert(values.len()) != values.len() {
+        return Err("the log_* arrays must have the same length");
+    }
+    log.resize(values.len(), StepRecord::default());
+    log.iter_mut().zip(values).try_for_each(|(r, x)| set(r, x))
+}
+
+/// A state with no particles, samples or records, for `state_from_dict` to fill. The fields no
+/// key holds (the last step's matrix and neighbour-list sizes and phase times) stay zero: the
+/// next step sets them.
+fn empty_state<const D: usize>() -> State<D> {
+    State {
+        time_step: 0.0,
+        step_count: 0,
+        order: Vec::new(),
+        particles: Vec::new(),
+        probe_interval: 0.0,
+        probe_next: 0.0,
+        probe_times: Vec::new(),
+        probe_values: Vec::new(),
+        probe_validity: Vec::new(),
+        step_log: Vec::new(),
+        last: StepStats::default(),
+        total_steps: 0,
+        total_pcg_iterations: 0,
+    }
+}
+
+/// The `State` of a `Simulation.checkpoint()` dict; ValueError naming the key when a key is
+/// unknown or missing or holds a value of another type.
 pub(crate) fn state_from_dict<const D: usize>(d: &Bound<'_, PyDict>) -> PyResult<State<D>> {
     let err = |m: String| PyValueError::new_err(format!("checkpoint: {m}"));
+    let keys = keys::<D>();
+    let particles = Particles::<D>::default();
+    let carried = particles.carried();
     for key in d.keys() {
         let k: String = key.extract()?;
-        let carried = Particles::<D>::default().carried().iter().any(|c| c.0 == k);
-        if !carried && !STATE_KEYS.contains(&k.as_str()) {
+        let known = keys.iter().map(|(name, _)| name);
+        if !known
+            .chain(carried.iter().map(|(name, _)| name))
+            .any(|name| *name == k)
+        {
             return Err(err(format!("unknown key {k:?}")));
         }
     }
@@ -110,7 +201,7 @@ pub(crate) fn state_from_dict<const D: usize>(d: &Bound<'_, PyDict>) -> PyResult
             .ok_or_else(|| err(format!("missing key {k:?}")))
     };
     macro_rules! scalar {
-        ($k:literal, $ty:ty) => {
+        ($k:expr, $ty:ty) => {
             item($k)?
                 .extract::<$ty>()
                 .map_err(|_| err(format!("{} must be {}", $k, stringify!($ty))))?
@@ -126,72 +217,68 @@ pub(crate) fn state_from_dict<const D: usize>(d: &Bound<'_, PyDict>) -> PyResult
         };
     }
     macro_rules! array2 {
-        ($k:expr, $cols:expr) => {{
-            let a = item($k)?
+        ($k:expr) => {
+            item($k)?
                 .extract::<PyReadonlyArray2<'_, f64>>()
-                .map_err(|_| err(format!("{} must be a 2-d float64 array", $k)))?;
-            let a = a.as_array();
-            if a.ncols() != $cols {
+                .map_err(|_| err(format!("{} must be a 2-d float64 array", $k)))?
+        };
+        ($k:expr, $cols:expr) => {{
+            let a = array2!($k);
+            if a.as_array().ncols() != $cols {
                 return Err(err(format!("{} must have {} columns", $k, $cols)));
             }
-            a.rows()
-                .into_iter()
-                .map(|r| r.to_vec())
-                .collect::<Vec<Vec<f64>>>()
+            a
         }};
     }
-    let format = scalar!("format", u32);
-    if format != CHECKPOINT_FORMAT && format != 1 {
-        return Err(err(format!(
-            "format {format} is not {CHECKPOINT_FORMAT} or 1, those this rsmps reads"
-        )));
+    let mut s = empty_state::<D>();
+    let mut format = CHECKPOINT_FORMAT;
+    let mut log_len = None;
+    for (key, k) in keys {
+        match k {
+            Key::Format => {
+                format = scalar!(key, u32);
+                if format != CHECKPOINT_FORMAT && format != 1 {
+                    return Err(err(format!(
+                        "format {format} is not {CHECKPOINT_FORMAT} or 1, those this rsmps reads"
+                    )));
+                }
+            }
+            Key::Dimension => {
+                let dimension = scalar!(key, usize);
+                if dimension != D {
+                    return Err(err(format!(
+                        "a {dimension}D state cannot go into a {D}D simulation"
+                    )));
+                }
+            }
+            Key::Int(f) => *f(&mut s) = scalar!(key, u64),
+            Key::Count(f) => *f(&mut s) = scalar!(key, usize),
+            Key::Real(f) => *f(&mut s) = scalar!(key, f64),
+            Key::Indices(f) => *f(&mut s) = array1!(key, u32),
+            Key::Reals(f) => *f(&mut s) = array1!(key, f64),
+            Key::Samples(f) => *f(&mut s) = array2!(key).as_array().iter().copied().collect(),
+            Key::Log(column) => {
+                let (log, len) = (&mut s.step_log, &mut log_len);
+                match column {
+                    LogColumn::Step => fill_log(log, len, array1!(key, i64), |r, x| {
+                        r.step = u64::try_from(x).map_err(|_| "log_step < 0")?;
+                        Ok(())
+                    }),
+                    LogColumn::PcgIterations => fill_log(log, len, array1!(key, i64), |r, x| {
+                        r.pcg_iterations =
+                            u32::try_from(x).map_err(|_| "log_pcg_iterations out of range")?;
+                        Ok(())
+                    }),
+                    LogColumn::PcgResidual => fill_log(log, len, array1!(key, f64), |r, x| {
+                        r.pcg_residual = x;
+                        Ok(())
+                    }),
+                }
+                .map_err(|m| err(m.into()))?
+            }
+        }
     }
-    let dimension = scalar!("dimension", usize);
-    if dimension != D {
-        return Err(err(format!(
-            "a {dimension}D state cannot go into a {D}D simulation"
-        )));
-    }
-    let points = |rows: Vec<Vec<f64>>| -> Vec<Vector<D>> {
-        rows.iter()
-            .map(|r| Vector::<D>::from_column_slice(r))
-            .collect()
-    };
-    let log_step = array1!("log_step", i64);
-    let log_it = array1!("log_pcg_iterations", i64);
-    let log_res = array1!("log_pcg_residual", f64);
-    if log_it.len() != log_step.len() || log_res.len() != log_step.len() {
-        return Err(err("the log_* arrays must have the same length".into()));
-    }
-    let step_log = (0..log_step.len())
-        .map(|i| -> PyResult<StepRecord> {
-            Ok(StepRecord {
-                step: u64::try_from(log_step[i]).map_err(|_| err("log_step < 0".into()))?,
-                pcg_iterations: u32::try_from(log_it[i])
-                    .map_err(|_| err("log_pcg_iterations out of range".into()))?,
-                pcg_residual: log_res[i],
-            })
-        })
-        .collect::<PyResult<Vec<_>>>()?;
-    let flat = |rows: Vec<Vec<f64>>| rows.into_iter().flatten().collect::<Vec<f64>>();
-    let probe_values = item("probe_values")?
-        .extract::<PyReadonlyArray2<'_, f64>>()
-        .map_err(|_| err("probe_values must be a 2-d float64 array".into()))?
-        .as_array()
-        .rows()
-        .into_iter()
-        .map(|r| r.to_vec())
-        .collect::<Vec<_>>();
-    let probe_validity = item("probe_validity")?
-        .extract::<PyReadonlyArray2<'_, f64>>()
-        .map_err(|_| err("probe_validity must be a 2-d float64 array".into()))?
-        .as_array()
-        .rows()
-        .into_iter()
-        .map(|r| r.to_vec())
-        .collect::<Vec<_>>();
-    let mut particles = Vec::new();
-    for (name, column) in Particles::<D>::default().carried() {
+    for (name, column) in carried {
         // Format 1 has no solution: the pressure starts the first solve.
         let key = if format == 1 && name == "solution" {
             "pressure"
@@ -199,37 +286,18 @@ pub(crate) fn state_from_dict<const D: usize>(d: &Bound<'_, PyDict>) -> PyResult
             name
         };
         let values = match column {
-            Column::Vectors(_) => Values::Vectors(points(array2!(key, D))),
+            Column::Vectors(_) => Values::Vectors(
+                array2!(key, D)
+                    .as_array()
+                    .rows()
+                    .into_iter()
+                    .map(|r| Vector::<D>::from_fn(|i, _| r[i]))
+                    .collect(),
+            ),
             Column::Reals(_) => Values::Reals(array1!(key, f64)),
             Column::Flags(_) => Values::Flags(array1!(key, bool)),
         };
-        particles.push((name, values));
+        s.particles.push((name, values));
     }
-    Ok(State {
-        time_step: scalar!("time_step", f64),
-        step_count: scalar!("step_count", u64),
-        order: array1!("order", u32),
-        particles,
-        probe_interval: scalar!("probe_interval", f64),
-        probe_next: scalar!("probe_next", f64),
-        probe_times: array1!("probe_times", f64),
-        probe_values: flat(probe_values),
-        probe_validity: flat(probe_validity),
-        step_log,
-        last: StepStats {
-            pcg_iterations: scalar!("last_pcg_iterations", usize),
-            pcg_residual: scalar!("last_pcg_residual", f64),
-            unknowns: scalar!("last_unknowns", usize),
-            // Sizes of the step's lists and matrix, not kept in checkpoints: the next step
-            // sets them.
-            matrix_entries: 0,
-            neighbor_pairs: 0,
-            surface_particles: scalar!("last_surface_particles", usize),
-            enclosed_particles: scalar!("last_enclosed_particles", usize),
-            courant: scalar!("last_courant", f64),
-            seconds: Default::default(),
-        },
-        total_steps: scalar!("total_steps", u64),
-        total_pcg_iterations: scalar!("total_pcg_iterations", u64),
-    })
+    Ok(s)
 }
