@@ -145,6 +145,23 @@ def test_bad_command_line_is_one_line_and_exit_2(write_case, tmp_path, args, nee
     assert not (tmp_path / "runs").exists()
 
 
+def test_an_error_of_the_core_is_one_line_naming_the_case(write_case, tmp_path):
+    """The core's messages name the parameter, not the case file: the command line adds it (and
+    the run directory of a restart)."""
+    pytest.importorskip("rsmps._rsmps")
+    path = write_case(CASE_2D)
+    r = rsmps("run", str(path), "--threads", "0", cwd=tmp_path)
+    assert r.returncode == 2
+    assert r.stderr.strip() == f"rsmps: error: {path}: threads = 0: must be >= 1"
+    out = tmp_path / "out"
+    assert rsmps("run", str(path), "--end", "0.01", "--out", str(out), cwd=tmp_path).returncode == 0
+    r = rsmps("run", str(path), "--restart", str(out), "--threads", "0", cwd=tmp_path)
+    assert r.returncode == 2
+    assert r.stderr.strip() == (
+        f"rsmps: error: {path} (restart from {out}): threads = 0: must be >= 1"
+    )
+
+
 def test_main_in_process_returns_2_for_usage_errors(capsys):
     from rsmps.cli import main
 

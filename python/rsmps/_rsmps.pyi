@@ -1,4 +1,7 @@
-"""Type stub of the Rust extension (contract: docs/core-api.md). All units SI."""
+"""Type stub of the Rust extension (contract: docs/core-api.md). All units SI.
+
+Its errors are `rsmps.errors.CaseError` (parameters, arrays, dicts) and `SolverError` (numerical
+trouble); it defines no exception class of its own."""
 
 from collections.abc import Mapping, Sequence
 from typing import Any, Self, final
@@ -9,7 +12,6 @@ from numpy.typing import NDArray
 __all__ = [
     "CHECKPOINT_FORMAT",
     "Simulation",
-    "SolverError",
     "__version__",
     "compute_seconds",
     "matvec_rate",
@@ -19,9 +21,6 @@ __all__ = [
 __version__: str
 CHECKPOINT_FORMAT: int
 """The format of `Simulation.checkpoint()` and of the checkpoint file that holds it."""
-
-class SolverError(RuntimeError):
-    """Numerical trouble; the message names time, step, particle and value."""
 
 @final
 class Simulation:

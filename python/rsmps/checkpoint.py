@@ -168,15 +168,6 @@ def _flat(value: Any, prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def restore(sim: Simulation, case: Case, ckpt: Checkpoint) -> None:
-    """Put the core state of `ckpt` (already checked with `check_case`) into `sim`, built for
-    `case`; `CaseError` when the state does not fit the simulation."""
-    try:
-        sim.restore(ckpt.core)
-    except ValueError as e:
-        raise CaseError(f"{ckpt.path} does not fit {case.path}: {e}") from e
-
-
 def check_case(case: Case, ckpt: Checkpoint) -> None:
     """Raise `CaseError` unless `case` is the case `ckpt` was written for (up to `MAY_CHANGE`)
     and its end lies at or after the checkpoint."""

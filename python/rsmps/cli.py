@@ -304,12 +304,20 @@ def _show_warning(
     print(f"rsmps: warning: {message}", file=sys.stderr)
 
 
-def _one_line(e: BaseException) -> str:
+def _one_line(e: BaseException, args: argparse.Namespace) -> str:
+    """`e` as one line. A `CaseError` that does not name the command's case file (one the solver
+    core raised, naming only the parameter, array or checkpoint key) is prefixed with it, and
+    with the run directory of `--restart`."""
     if isinstance(e, OSError) and e.strerror:
         text = f"{e.filename}: {e.strerror}" if e.filename else e.strerror
     else:
         text = str(e)
-    return " ".join(text.split())
+    text = " ".join(text.split())
+    case, restart = getattr(args, "case", None), getattr(args, "restart", None)
+    if isinstance(e, CaseError) and case is not None and str(case) not in text:
+        about = str(case) if restart is None else f"{case} (restart from {restart})"
+        text = f"{about}: {text}"
+    return text
 
 
 def _end_progress_line(args: argparse.Namespace) -> None:
@@ -346,5 +354,5 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
     except (RsmpsError, OSError) as e:
         _end_progress_line(args)
-        print(f"rsmps: error: {_one_line(e)}", file=sys.stderr)
+        print(f"rsmps: error: {_one_line(e, args)}", file=sys.stderr)
         return 2

@@ -20,8 +20,8 @@ class CaseError(RsmpsError, ValueError):
 class SolverError(RsmpsError, RuntimeError):
     """The solver stopped on numerical trouble (NaN, particle escaping, PCG not converging).
 
-    The Rust extension raises its own ``rsmps._rsmps.SolverError`` (a ``RuntimeError``); the run
-    loop re-raises it as this class, so ``except rsmps.RsmpsError`` catches both kinds of failure.
+    The Rust extension raises it (and `CaseError` for parameters, arrays and dicts it rejects)
+    itself, from this module: there is no other class of either.
     """
 
 

@@ -28,10 +28,9 @@ from rsmps.checkpoint import (
     Checkpoint,
     check_case,
     read_checkpoint,
-    restore,
     write_checkpoint,
 )
-from rsmps.errors import CaseError, RsmpsError, RunInterrupted, SolverError
+from rsmps.errors import RsmpsError, RunInterrupted
 from rsmps.geometry import Particles, build_tank
 from rsmps.output import ResultsWriter
 from rsmps.progress import Progress
@@ -77,16 +76,6 @@ def spill_params(case: Case, particles: Particles) -> dict[str, object]:
 
 
 @contextlib.contextmanager
-def _solver_errors() -> Iterator[None]:
-    """Re-raise the extension's SolverError as `rsmps.SolverError` (the one translation point)."""
-    ext = _extension()
-    try:
-        yield
-    except ext.SolverError as e:
-        raise SolverError(str(e)) from e
-
-
-@contextlib.contextmanager
 def _sigint_deferred(drop: bool = False) -> Iterator[None]:
     """Hold back Ctrl-C while a batch is written, so no dataset is left half-appended; `drop`:
     ignore it instead (while the run is already stopping on a Ctrl-C)."""
@@ -107,37 +96,31 @@ def create_simulation(
     case: Case, particles: Particles, *, threads: int | None = None
 ) -> Simulation:
     """A core `Simulation` at t = 0 with the particles at rest, the case's probes added and its
-    motion set."""
+    motion set; `CaseError` (from the core, naming the parameter or array) when the core rejects
+    what the case gives it."""
     ext = _extension()
-    with _solver_errors():
-        try:
-            sim: Simulation = ext.Simulation(
-                particles.positions,
-                np.zeros_like(particles.positions),
-                particles.kind,
-                simulation_params(case) | spill_params(case, particles),
-                particles.domain_min.tolist(),
-                particles.domain_max.tolist(),
-                threads=threads,
-            )
-        except ValueError as e:
-            raise CaseError(f"{case.path}: rejected by the solver core: {e}") from e
-        for p in case.probes:
-            if p.kind == "pressure":
-                assert p.radius is not None
-                sim.add_pressure_probe(list(p.position), list(p.normal), p.radius)
-            elif p.kind == "elevation":
-                assert p.radius is not None
-                sim.add_elevation_probe(list(p.position), p.radius)
-            else:
-                sim.add_force_probe(*p.axis_side(case.dimension))
-        if case.motion is not None:
-            try:
-                sim.set_motion(*case.motion.core_arguments())
-            except ValueError as e:
-                raise CaseError(f"{case.path}: [motion] rejected by the solver core: {e}") from e
-        every_step = case.output.probe_rate * case.time.step >= 1.0 - 1e-9
-        sim.set_probe_interval(0.0 if every_step else 1.0 / case.output.probe_rate)
+    sim: Simulation = ext.Simulation(
+        particles.positions,
+        np.zeros_like(particles.positions),
+        particles.kind,
+        simulation_params(case) | spill_params(case, particles),
+        particles.domain_min.tolist(),
+        particles.domain_max.tolist(),
+        threads=threads,
+    )
+    for p in case.probes:
+        if p.kind == "pressure":
+            assert p.radius is not None
+            sim.add_pressure_probe(list(p.position), list(p.normal), p.radius)
+        elif p.kind == "elevation":
+            assert p.radius is not None
+            sim.add_elevation_probe(list(p.position), p.radius)
+        else:
+            sim.add_force_probe(*p.axis_side(case.dimension))
+    if case.motion is not None:
+        sim.set_motion(*case.motion.core_arguments())
+    every_step = case.output.probe_rate * case.time.step >= 1.0 - 1e-9
+    sim.set_probe_interval(0.0 if every_step else 1.0 / case.output.probe_rate)
     return sim
 
 
@@ -201,7 +184,7 @@ def run(
         check_case(case, ckpt)
     sim = create_simulation(case, build_tank(case), threads=threads)
     if ckpt is not None:
-        restore(sim, case, ckpt)
+        sim.restore(ckpt.core)
     return _Loop(case, out_dir, sim, ckpt, progress, verbose, snapshot_after).run()
 
 
@@ -313,8 +296,7 @@ class _Loop:
             i = first
             try:
                 for i in range(first, self.n_chunks + 1):
-                    with _solver_errors():
-                        sim.advance_to(self.target(i))
+                    sim.advance_to(self.target(i))
                     with _sigint_deferred():
                         self.finish_chunk(i)
                     self.bar.update(

@@ -96,7 +96,7 @@ def _run_one(args: argparse.Namespace) -> int:
             start=args.start,
             scaling_steps=args.scaling,
         )
-    except (RsmpsError, RuntimeError, OSError) as e:  # incl. the extension's SolverError
+    except (RsmpsError, RuntimeError, OSError) as e:  # RuntimeError: solver threads not started
         print(f"rsmps.bench {args.one}: {type(e).__name__}: {e}", file=sys.stderr)
         return 1
     print(format_block(result, machine), flush=True)

@@ -13,7 +13,7 @@ from typing import Any
 
 from rsmps.bench.cases import DEFAULT_WARMUP, Benchmark, default_cases_dir
 from rsmps.case import load_case
-from rsmps.checkpoint import check_case, read_checkpoint, restore
+from rsmps.checkpoint import check_case, read_checkpoint
 from rsmps.geometry import build_tank
 from rsmps.run import create_simulation
 
@@ -156,7 +156,7 @@ def measure(
     t2 = time.perf_counter()
     sim = create_simulation(case, particles, threads=threads)
     if ckpt is not None:
-        restore(sim, case, ckpt)
+        sim.restore(ckpt.core)
     t3 = time.perf_counter()
     counts = particles.counts()
     n = counts.total

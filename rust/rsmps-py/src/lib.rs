@@ -22,7 +22,6 @@ fn _rsmps(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(bench::vector_loops, m)?)?;
     m.add_function(wrap_pyfunction!(bench::matvec_rate, m)?)?;
     m.add("CHECKPOINT_FORMAT", state::CHECKPOINT_FORMAT)?;
-    m.add("SolverError", m.py().get_type::<errors::SolverError>())?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -1,7 +1,7 @@
 //! The tank motion of `Simulation.set_motion` (harmonics, a table, the pivot) as the core's
 //! `Motion`, and the kinematics dict of `Simulation.motion_state`.
 
-use pyo3::exceptions::PyValueError;
+use crate::errors::case_error;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use rsmps::motion::{Dof, Harmonic, Kinematics, Motion, Spline};
@@ -14,16 +14,15 @@ pub(crate) fn motion_from(
 ) -> PyResult<Motion> {
     let num = |d: &Bound<'_, PyDict>, key: &str, default: Option<f64>| -> PyResult<f64> {
         match d.get_item(key)? {
-            Some(v) => v.extract::<f64>().map_err(|_| {
-                PyValueError::new_err(format!("motion: harmonic {key} must be a number"))
-            }),
-            None => default
-                .ok_or_else(|| PyValueError::new_err(format!("motion: harmonic needs {key}"))),
+            Some(v) => v
+                .extract::<f64>()
+                .map_err(|_| case_error(format!("motion: harmonic {key} must be a number"))),
+            None => default.ok_or_else(|| case_error(format!("motion: harmonic needs {key}"))),
         }
     };
     let dof_of = |name: &str| {
         Dof::parse(name).ok_or_else(|| {
-            PyValueError::new_err(format!(
+            case_error(format!(
                 "motion: unknown degree of freedom {name:?}; known: sway, surge, heave, roll, \
                  pitch, yaw (table columns x, y, z, roll, pitch, yaw)"
             ))
@@ -34,15 +33,14 @@ pub(crate) fn motion_from(
         for key in h.keys() {
             let k: String = key.extract()?;
             if !["dof", "amplitude", "omega", "phase", "ramp"].contains(&k.as_str()) {
-                return Err(PyValueError::new_err(format!(
-                    "motion: unknown harmonic key {k:?}"
-                )));
+                return Err(case_error(format!("motion: unknown harmonic key {k:?}")));
             }
         }
         let name: String = h
             .get_item("dof")?
-            .ok_or_else(|| PyValueError::new_err("motion: harmonic needs dof"))?
-            .extract()?;
+            .ok_or_else(|| case_error("motion: harmonic needs dof"))?
+            .extract()
+            .map_err(|_| case_error("motion: harmonic dof must be a string"))?;
         m.harmonics.push(Harmonic {
             dof: dof_of(&name)?,
             amplitude: num(h, "amplitude", None)?,
@@ -54,21 +52,26 @@ pub(crate) fn motion_from(
     if let Some(t) = table {
         let time: Vec<f64> = t
             .get_item("time")?
-            .ok_or_else(|| PyValueError::new_err("motion table: needs a \"time\" column"))?
-            .extract()?;
+            .ok_or_else(|| case_error("motion table: needs a \"time\" column"))?
+            .extract()
+            .map_err(|_| case_error("motion table, column time: must be a sequence of numbers"))?;
         for (key, col) in t.iter() {
             let name: String = key.extract()?;
             if name == "time" {
                 continue;
             }
-            let values: Vec<f64> = col.extract()?;
+            let values: Vec<f64> = col.extract().map_err(|_| {
+                case_error(format!(
+                    "motion table, column {name}: must be a sequence of numbers"
+                ))
+            })?;
             let spline = Spline::new(time.clone(), values)
-                .map_err(|e| PyValueError::new_err(format!("motion table, column {name}: {e}")))?;
+                .map_err(|e| case_error(format!("motion table, column {name}: {e}")))?;
             m.table.push((dof_of(&name)?, spline));
         }
     }
     if pivot.len() != dimension {
-        return Err(PyValueError::new_err(format!(
+        return Err(case_error(format!(
             "motion: pivot needs {dimension} coordinates, got {}",
             pivot.len()
         )));

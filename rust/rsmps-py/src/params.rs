@@ -1,8 +1,7 @@
 //! The `params` dict of `Simulation` (docs/core-api.md) as the core's `Params`, and the
 //! D-vectors of the Python calls.
 
-use crate::errors::to_py;
-use pyo3::exceptions::PyValueError;
+use crate::errors::{case_error, to_py};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use rsmps::{GradientModel, Params, PreconditionerKind, Vector};
@@ -35,7 +34,7 @@ const PARAM_KEYS: &[&str] = &[
 
 pub(crate) fn vector<const D: usize>(name: &str, v: &[f64]) -> PyResult<Vector<D>> {
     if v.len() != D {
-        return Err(PyValueError::new_err(format!(
+        return Err(case_error(format!(
             "{name} must have {D} components, got {}",
             v.len()
         )));
@@ -47,7 +46,7 @@ pub(crate) fn params<const D: usize>(d: &Bound<'_, PyDict>) -> PyResult<Params<D
     for key in d.keys() {
         let k: String = key.extract()?;
         if !PARAM_KEYS.contains(&k.as_str()) {
-            return Err(PyValueError::new_err(format!(
+            return Err(case_error(format!(
                 "unknown parameter {k:?}; known: {}",
                 PARAM_KEYS.join(", ")
             )));
@@ -56,14 +55,14 @@ pub(crate) fn params<const D: usize>(d: &Bound<'_, PyDict>) -> PyResult<Params<D
     let get = |k: &str| d.get_item(k);
     let required = |k: &str| -> PyResult<f64> {
         get(k)?
-            .ok_or_else(|| PyValueError::new_err(format!("parameter {k} is required")))?
+            .ok_or_else(|| case_error(format!("parameter {k} is required")))?
             .extract::<f64>()
-            .map_err(|_| PyValueError::new_err(format!("parameter {k} must be a number")))
+            .map_err(|_| case_error(format!("parameter {k} must be a number")))
     };
     let gravity: Vec<f64> = get("gravity")?
-        .ok_or_else(|| PyValueError::new_err("parameter gravity is required"))?
+        .ok_or_else(|| case_error("parameter gravity is required"))?
         .extract()
-        .map_err(|_| PyValueError::new_err("parameter gravity must be a list of numbers"))?;
+        .map_err(|_| case_error("parameter gravity must be a list of numbers"))?;
     let mut p = Params::<D>::new(
         required("spacing")?,
         required("time_step")?,
@@ -73,7 +72,7 @@ pub(crate) fn params<const D: usize>(d: &Bound<'_, PyDict>) -> PyResult<Params<D
         ($key:literal, $field:expr, $ty:ty) => {
             if let Some(v) = get($key)? {
                 $field = v.extract::<$ty>().map_err(|_| {
-                    PyValueError::new_err(format!(
+                    case_error(format!(
                         "parameter {} must be of type {}",
                         $key,
                         stringify!($ty)

@@ -1,13 +1,13 @@
 //! The `Simulation` class: the core's simulation of either dimension on its own thread pool,
 //! with numpy arrays in and out.
 
-use crate::errors::to_py;
+use crate::errors::{case_error, to_py};
 use crate::motion::{kinematics_dict, motion_from};
 use crate::params::{params, vector};
 use crate::state::{log_arrays, state_from_dict, state_to_dict};
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
-use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use rsmps::motion::Kinematics;
@@ -52,9 +52,7 @@ fn build<const D: usize>(
     let rows = |a: &PyReadonlyArray2<'_, f64>, name: &str| -> PyResult<Vec<Vector<D>>> {
         let a = a.as_array();
         if a.ncols() != D {
-            return Err(PyValueError::new_err(format!(
-                "{name} must have shape (N, {D})"
-            )));
+            return Err(case_error(format!("{name} must have shape (N, {D})")));
         }
         Ok(a.rows()
             .into_iter()
@@ -69,7 +67,7 @@ fn build<const D: usize>(
         .enumerate()
         .map(|(i, &c)| {
             Kind::from_code(c).ok_or_else(|| {
-                PyValueError::new_err(format!(
+                case_error(format!(
                     "kind[{i}] = {c}: expected 0 (fluid), 1 (wall) or 2 (dummy)"
                 ))
             })
@@ -90,7 +88,7 @@ fn build<const D: usize>(
 /// A pool of `threads` threads (`None`: rayon's default, `RAYON_NUM_THREADS` or every CPU).
 pub(crate) fn thread_pool(threads: Option<usize>) -> PyResult<BusyPool> {
     if threads == Some(0) {
-        return Err(PyValueError::new_err("threads = 0: must be >= 1"));
+        return Err(case_error("threads = 0: must be >= 1"));
     }
     BusyPool::new(threads)
         .map_err(|e| PyRuntimeError::new_err(format!("cannot start the solver threads: {e}")))
@@ -159,7 +157,7 @@ impl Simulation {
                 &domain_max,
             )?),
             _ => {
-                return Err(PyValueError::new_err(format!(
+                return Err(case_error(format!(
                     "positions must have shape (N, 2) or (N, 3), got {d} columns"
                 )))
             }
@@ -350,7 +348,7 @@ impl Simulation {
     }
 
     /// Replaces the evolving state by a `checkpoint()` dict; continuing gives bitwise the run
-    /// the checkpoint was taken from. ValueError when the state does not fit this simulation.
+    /// the checkpoint was taken from. `CaseError` when the state does not fit this simulation.
     fn restore(&mut self, py: Python<'_>, state: &Bound<'_, PyDict>) -> PyResult<()> {
         with_sim!(&mut self.inner, s, D => {
             let st = state_from_dict::<D>(state)?;

@@ -2,10 +2,10 @@
 //! `State`: the keys of [`keys`], which both directions and the unknown-key check walk, and the
 //! carried per-particle arrays (`Particles::carried`, by their names).
 
+use crate::errors::case_error;
 use crate::simulation::array2;
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyReadonlyArray1, PyReadonlyArray2};
-use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use rsmps::particles::{Column, Particles, Values};
@@ -179,10 +179,10 @@ fn empty_state<const D: usize>() -> State<D> {
     }
 }
 
-/// The `State` of a `Simulation.checkpoint()` dict; ValueError naming the key when a key is
+/// The `State` of a `Simulation.checkpoint()` dict; `CaseError` naming the key when a key is
 /// unknown or missing or holds a value of another type.
 pub(crate) fn state_from_dict<const D: usize>(d: &Bound<'_, PyDict>) -> PyResult<State<D>> {
-    let err = |m: String| PyValueError::new_err(format!("checkpoint: {m}"));
+    let err = |m: String| case_error(format!("checkpoint: {m}"));
     let keys = keys::<D>();
     let particles = Particles::<D>::default();
     let carried = particles.carried();

@@ -1,0 +1,71 @@
+"""The extension raises the exception classes of `rsmps.errors` itself: no class of its own, no
+translation by the Python layer."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import rsmps
+from conftest import CASE_2D
+from rsmps.errors import CaseError, SolverError
+from rsmps.geometry import build_tank
+from rsmps.run import create_simulation, simulation_params
+
+_rsmps = pytest.importorskip("rsmps._rsmps")
+
+
+@pytest.fixture(scope="module")
+def case_2d(tmp_path_factory):
+    path = tmp_path_factory.mktemp("errors") / "case.toml"
+    path.write_text(CASE_2D, encoding="utf-8")
+    return rsmps.load_case(path)
+
+
+def raised(f, *args, **kwargs) -> BaseException:
+    with pytest.raises(Exception) as e:
+        f(*args, **kwargs)
+    return e.value
+
+
+def test_the_extension_has_no_exception_class_of_its_own():
+    assert not hasattr(_rsmps, "SolverError")
+    assert not any(
+        isinstance(v, type) and issubclass(v, BaseException) for v in vars(_rsmps).values()
+    )
+
+
+def test_bad_parameters_arrays_and_dicts_are_case_errors(case_2d):
+    p = build_tank(case_2d)
+    zeros = np.zeros_like(p.positions)
+    lo, hi = p.domain_min.tolist(), p.domain_max.tolist()
+    params = simulation_params(case_2d)
+    e = raised(_rsmps.Simulation, p.positions, zeros, p.kind, {**params, "bogus": 1}, lo, hi)
+    assert type(e) is CaseError and 'unknown parameter "bogus"' in str(e)
+    e = raised(_rsmps.Simulation, p.positions, zeros, p.kind, {**params, "spacing": -1.0}, lo, hi)
+    assert type(e) is CaseError and "spacing" in str(e)
+    e = raised(_rsmps.Simulation, p.positions, zeros[:, :1], p.kind, params, lo, hi)
+    assert type(e) is CaseError and "velocities must have shape (N, 2)" in str(e)
+    e = raised(create_simulation, case_2d, p, threads=0)
+    assert type(e) is CaseError and "threads = 0" in str(e)
+
+    sim = create_simulation(case_2d, p, threads=1)
+    e = raised(sim.set_motion, [{"dof": "roll", "amplitude": 0.1, "omega": 1.0}], None, [0.0, 0.0])
+    assert type(e) is CaseError
+    e = raised(sim.set_motion, [], {"time": [0.0, 1.0], "x": "ab"}, [0.0, 0.0])
+    assert type(e) is CaseError and "column x: must be a sequence of numbers" in str(e)
+    state = sim.checkpoint()
+    e = raised(sim.restore, {**state, "bogus": 1})
+    assert type(e) is CaseError and str(e) == 'checkpoint: unknown key "bogus"'
+    e = raised(sim.restore, {**state, "dimension": 3})
+    assert type(e) is CaseError and "3D state" in str(e)
+
+
+def test_numerical_trouble_is_a_solver_error(case_2d):
+    # A motion table that ends at 5 ms: the step after it cannot find the tank's position.
+    sim = create_simulation(case_2d, build_tank(case_2d), threads=1)
+    sim.set_motion([], {"time": [0.0, 0.005], "x": [0.0, 0.0]}, [0.0, 0.0])
+    e = raised(sim.motion_state, 0.01)
+    assert type(e) is SolverError
+    e = raised(sim.advance_to, 0.01)
+    assert type(e) is SolverError and e.args[0].startswith("at t = ")
+    assert sim.time < 0.01
