@@ -1,4 +1,7 @@
-"""Type stub of the Rust extension (contract: docs/core-api.md). All units SI."""
+"""Type stub of the Rust extension (contract: docs/core-api.md). All units SI.
+
+Its errors are `rsmps.errors.CaseError` (parameters, arrays, dicts) and `SolverError` (numerical
+trouble); it defines no exception class of its own."""
 
 from collections.abc import Mapping, Sequence
 from typing import Any, Self, final
@@ -7,24 +10,24 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
+    "CHECKPOINT_FORMAT",
     "DOFS",
     "PARAMS",
     "Simulation",
-    "SolverError",
     "__version__",
     "compute_seconds",
+    "matvec_rate",
     "stream_triad",
     "vector_loops",
 ]
 __version__: str
+CHECKPOINT_FORMAT: int
+"""The format of `Simulation.checkpoint()` and of the checkpoint file that holds it."""
 PARAMS: tuple[dict[str, Any], ...]
 """The core's parameter table: one dict per parameter (key, section, type, unit, default, low,
 low_inclusive, high, high_inclusive, choices, at_most, doc)."""
 DOFS: tuple[dict[str, Any], ...]
 """The motion's degrees of freedom: one dict each (name, column, rotation, in_2d, doc)."""
-
-class SolverError(RuntimeError):
-    """Numerical trouble; the message names time, step, particle and value."""
 
 @final
 class Simulation:
@@ -94,7 +97,6 @@ class Simulation:
     @property
     def number_density(self) -> NDArray[np.float64]: ...
     def last_step_stats(self) -> dict[str, Any]: ...
-    def matvec_rate(self, repeats: int = 20) -> tuple[float, float]: ...
     def stats(self) -> dict[str, Any]: ...
 
 def stream_triad(
@@ -104,3 +106,4 @@ def compute_seconds(
     tasks: int, length: int, repeats: int = 5, threads: int | None = None
 ) -> float: ...
 def vector_loops() -> str: ...
+def matvec_rate(sim: Simulation, repeats: int = 20) -> tuple[float, float]: ...
