@@ -16,6 +16,7 @@ use crate::step;
 use crate::tank::Tank;
 use crate::workspace::Workspace;
 use crate::Vector;
+use rayon::prelude::*;
 
 /// An MPS simulation in `D` dimensions, in the tank frame.
 pub struct Simulation<const D: usize> {
@@ -39,7 +40,6 @@ fn nearest_walls<const D: usize>(
     params: &Params<D>,
 ) -> Vec<u32> {
     let (positions, kind) = (&particles.positions, &particles.kind);
-    use rayon::prelude::*;
     let l0 = params.spacing;
     let reach_m = (params.re_number_density * (D as f64).sqrt() + 1.0) * l0;
     let reach = (reach_m / grid.cell_size()).ceil() as usize + 1;
@@ -202,12 +202,12 @@ impl<const D: usize> Simulation<D> {
     }
 
     /// The last step's workspace: its neighbour lists, pressure system and preconditioners.
-    pub fn workspace(&self) -> &Workspace<D> {
+    pub(crate) fn workspace(&self) -> &Workspace<D> {
         &self.work
     }
 
-    /// The workspace, to run its preconditioner on the last step's system (for benchmarks).
-    pub fn workspace_mut(&mut self) -> &mut Workspace<D> {
+    /// The workspace, to run its preconditioner on the last step's system (for `bench`).
+    pub(crate) fn workspace_mut(&mut self) -> &mut Workspace<D> {
         &mut self.work
     }
 
@@ -230,7 +230,7 @@ impl<const D: usize> Simulation<D> {
         normal: Vector<D>,
         radius: f64,
     ) -> Result<usize, Error> {
-        if (0..D).any(|d| position[d] < self.tank.min[d] || position[d] > self.tank.max[d]) {
+        if self.tank.outside(&position) {
             return Err(Error::InvalidInput(format!(
                 "probe position {:?} lies outside the domain",
                 position.as_slice()
