@@ -37,6 +37,7 @@ import numpy as np
 
 from rsmps._version import __version__
 from rsmps.errors import CaseError, RsmpsError
+from rsmps.extension import extension
 
 if TYPE_CHECKING:
     from rsmps._rsmps import Simulation
@@ -83,9 +84,7 @@ def motion_digest(case: Case) -> str:
 
 def checkpoint_format() -> int:
     """The format this rsmps writes, `rsmps._rsmps.CHECKPOINT_FORMAT`; it reads 1 to this."""
-    from rsmps.run import _extension  # rsmps.run imports this module
-
-    return int(_extension().CHECKPOINT_FORMAT)
+    return int(extension().CHECKPOINT_FORMAT)
 
 
 def write_checkpoint(

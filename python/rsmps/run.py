@@ -16,7 +16,7 @@ import time as _time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import h5py
 import numpy as np
@@ -30,7 +30,8 @@ from rsmps.checkpoint import (
     read_checkpoint,
     write_checkpoint,
 )
-from rsmps.errors import RsmpsError, RunInterrupted
+from rsmps.errors import RunInterrupted
+from rsmps.extension import extension
 from rsmps.geometry import Particles, build_tank
 from rsmps.output import ResultsWriter
 from rsmps.progress import Progress
@@ -41,16 +42,6 @@ if TYPE_CHECKING:
 
 CHUNK_TIME = 0.01
 """s of simulated time between two drains of the probe buffer (and progress updates)."""
-
-
-def _extension() -> Any:
-    try:
-        from rsmps import _rsmps
-    except ImportError as e:
-        raise RsmpsError(
-            f"the Rust extension rsmps._rsmps is not built ({e}); run `make dev`"
-        ) from e
-    return _rsmps
 
 
 def simulation_params(case: Case) -> dict[str, object]:
@@ -98,7 +89,7 @@ def create_simulation(
     """A core `Simulation` at t = 0 with the particles at rest, the case's probes added and its
     motion set; `CaseError` (from the core, naming the parameter or array) when the core rejects
     what the case gives it."""
-    ext = _extension()
+    ext = extension()
     sim: Simulation = ext.Simulation(
         particles.positions,
         np.zeros_like(particles.positions),

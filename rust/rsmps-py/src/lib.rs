@@ -1,10 +1,11 @@
 //! Thin PyO3 layer over the rsmps core: the `Simulation` class, numpy conversion and the
 //! mapping of core errors to Python exceptions. No physics here.
 //!
-//! `simulation`: the class; `params`, `motion`, `state`: the dicts it takes and gives
-//! (parameters, tank motion, checkpoint); `errors`: the exceptions; `tables`: the core's
-//! parameter and degree-of-freedom tables; `bench`: the benchmark's measurements.
+//! `simulation`: the class; `arrays`: numpy conversion; `params`, `motion`, `state`: the dicts it
+//! takes and gives (parameters, tank motion, checkpoint); `errors`: the exceptions; `tables`:
+//! the core's parameter and degree-of-freedom tables; `bench`: the benchmark's measurements.
 
+mod arrays;
 mod bench;
 mod errors;
 mod motion;

@@ -1,24 +1,14 @@
-//! The `params` dict of `Simulation` (docs/core-api.md) as the core's `Params`, and the
-//! D-vectors of the Python calls.
+//! The `params` dict of `Simulation` (docs/core-api.md) as the core's `Params`.
 
+use crate::arrays::vector;
 use crate::errors::{case_error, to_py};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use rsmps::config::{table, Value};
-use rsmps::{Params, Vector};
+use rsmps::Params;
 
 /// The parameters every simulation is given, before those of the core's table.
 const GIVEN: [&str; 3] = ["spacing", "time_step", "gravity"];
-
-pub(crate) fn vector<const D: usize>(name: &str, v: &[f64]) -> PyResult<Vector<D>> {
-    if v.len() != D {
-        return Err(case_error(format!(
-            "{name} must have {D} components, got {}",
-            v.len()
-        )));
-    }
-    Ok(Vector::<D>::from_column_slice(v))
-}
 
 /// The core's `Params` of the dict: the three given keys, and any key of the core's parameter
 /// table (`rsmps::config::table`), each of its row's type; every other key is an error.

@@ -1,9 +1,10 @@
 //! The `Simulation` class: the core's simulation of either dimension on its own thread pool,
 //! with numpy arrays in and out.
 
+use crate::arrays::{array2, vector};
 use crate::errors::{case_error, to_py};
 use crate::motion::{kinematics_dict, motion_from};
-use crate::params::{params, vector};
+use crate::params::params;
 use crate::state::{log_arrays, state_from_dict, state_to_dict};
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyArray1, PyArray2, PyReadonlyArray1, PyReadonlyArray2};
@@ -97,17 +98,6 @@ pub(crate) fn thread_pool(threads: Option<usize>) -> PyResult<BusyPool> {
 /// Runs `f` on `pool`'s threads with the GIL released (the caller's thread waits).
 pub(crate) fn on<R: Send>(py: Python<'_>, pool: &mut BusyPool, f: impl FnOnce() -> R + Send) -> R {
     py.detach(|| pool.run(f))
-}
-
-/// D-vectors as an (N, D) float64 array.
-pub(crate) fn array2<'py, const D: usize>(
-    py: Python<'py>,
-    v: &[Vector<D>],
-) -> Bound<'py, PyArray2<f64>> {
-    let flat: Vec<f64> = v.iter().flat_map(|x| x.iter().copied()).collect();
-    Array2::from_shape_vec((v.len(), D), flat)
-        .expect("shape matches")
-        .into_pyarray(py)
 }
 
 /// An MPS simulation in the tank frame (2D or 3D, from `positions.shape[1]`).

@@ -2,8 +2,8 @@
 //! `State`: the keys of [`keys`], which both directions and the unknown-key check walk, and the
 //! carried per-particle arrays (`Particles::carried`, by their names).
 
+use crate::arrays::array2;
 use crate::errors::case_error;
-use crate::simulation::array2;
 use numpy::ndarray::Array2;
 use numpy::{IntoPyArray, PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
