@@ -39,16 +39,16 @@ pub struct MultigridParams {
     /// interpolation underestimates smooth errors (an aggregate's correction is flat where the
     /// error is curved), which a factor between 1 and 2 makes up for (Blaheta 1986; Notay &
     /// Vassilevski 2008). Any `0 < α < 2` keeps the V-cycle symmetric positive definite (the
-    /// coarse correction's eigenvalues lie in `[1 − α, 1)`). On the B2 tank 1.5 takes the PCG
-    /// from 21.9 to 16.6 iterations per step.
+    /// coarse correction's eigenvalues lie in `[1 − α, 1)`). On the B2 tank 1.5 saves about a
+    /// quarter of the PCG iterations against 1.
     pub coarse_scale: f64,
     /// First level solved by the K-cycle ([`Cycle::krylov`]) instead of the V-cycle's single
     /// recursion: every level from this one down to the coarsest (exclusive). The preconditioner
     /// is then no longer a fixed linear operator, which the flexible PCG allows for. From level 1
-    /// it costs most (a second visit of the largest coarse level): on the B2 tank with a
-    /// disordered fluid (one thread), 22.1 PCG iterations per step with the V-cycle, 17.9 from
-    /// level 2 (for a sixth more time in the coarse part of an application), 15.8 from level 1
-    /// (for nearly three times that time), 22.0 from level 3. `usize::MAX`: the plain V-cycle.
+    /// it costs most (a second visit of the largest coarse level); from level 2 it saves about a
+    /// fifth of the PCG iterations of the V-cycle on the B2 tank with a disordered fluid, for a
+    /// sixth more time in the coarse part of an application; from level 3 it saves nothing.
+    /// `usize::MAX`: the plain V-cycle.
     pub krylov_from: usize,
     /// Radius, in particle spacings `l0`, of the pressure matrix's entries that the
     /// preconditioner keeps ([`SymmetricMatrix::rows`], capped at the Laplacian radius): the
