@@ -162,6 +162,18 @@ def test_an_error_of_the_core_is_one_line_naming_the_case(write_case, tmp_path):
     )
 
 
+@pytest.mark.parametrize(
+    ("threads", "bound"), [("-1", "must be >= 1"), ("100000", "must be <= 1024")]
+)
+def test_a_thread_count_out_of_range_is_one_line(write_case, tmp_path, threads, bound):
+    """A negative or absurd thread count is refused by name, not by an overflow's traceback."""
+    pytest.importorskip("rsmps._rsmps")
+    path = write_case(CASE_2D)
+    r = rsmps("run", str(path), "--threads", threads, cwd=tmp_path)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.strip() == f"rsmps: error: {path}: threads = {threads}: {bound}"
+
+
 def test_main_in_process_returns_2_for_usage_errors(capsys):
     from rsmps.cli import main
 

@@ -12,7 +12,7 @@ pub(crate) fn stream_triad(
     py: Python<'_>,
     elements: usize,
     repeats: usize,
-    threads: Option<usize>,
+    threads: Option<i64>,
 ) -> PyResult<(f64, f64)> {
     let mut pool = thread_pool(threads)?;
     let r = on(py, &mut pool, || rsmps::bench::triad(elements, repeats));
@@ -28,7 +28,7 @@ pub(crate) fn compute_seconds(
     tasks: usize,
     length: u64,
     repeats: usize,
-    threads: Option<usize>,
+    threads: Option<i64>,
 ) -> PyResult<f64> {
     let mut pool = thread_pool(threads)?;
     Ok(on(py, &mut pool, || {

@@ -86,11 +86,26 @@ fn build<const D: usize>(
     .map_err(to_py)
 }
 
-/// A pool of `threads` threads (`None`: rayon's default, `RAYON_NUM_THREADS` or every CPU).
-pub(crate) fn thread_pool(threads: Option<usize>) -> PyResult<BusyPool> {
-    if threads == Some(0) {
-        return Err(case_error("threads = 0: must be >= 1"));
+/// The most threads a simulation runs on: far more than any machine it runs on has cores, few
+/// enough that a mistyped count fails at once instead of starting a thread per unit.
+const MAX_THREADS: i64 = 1024;
+
+/// `threads` as a thread count, or a `CaseError` naming it when it is not in [1, MAX_THREADS].
+fn thread_count(threads: i64) -> PyResult<usize> {
+    if !(1..=MAX_THREADS).contains(&threads) {
+        let bound = if threads < 1 {
+            "must be >= 1".to_string()
+        } else {
+            format!("must be <= {MAX_THREADS}")
+        };
+        return Err(case_error(format!("threads = {threads}: {bound}")));
     }
+    Ok(threads as usize)
+}
+
+/// A pool of `threads` threads (`None`: rayon's default, `RAYON_NUM_THREADS` or every CPU).
+pub(crate) fn thread_pool(threads: Option<i64>) -> PyResult<BusyPool> {
+    let threads = threads.map(thread_count).transpose()?;
     BusyPool::new(threads)
         .map_err(|e| PyRuntimeError::new_err(format!("cannot start the solver threads: {e}")))
 }
@@ -123,7 +138,7 @@ impl Simulation {
         params: &Bound<'_, PyDict>,
         domain_min: Vec<f64>,
         domain_max: Vec<f64>,
-        threads: Option<usize>,
+        threads: Option<i64>,
     ) -> PyResult<Self> {
         let mut pool = thread_pool(threads)?;
         let d = positions.as_array().ncols();
@@ -166,13 +181,14 @@ impl Simulation {
     }
 
     /// Runs the following steps on `threads` threads (results do not depend on the count).
-    fn set_threads(&mut self, threads: usize) -> PyResult<()> {
+    fn set_threads(&mut self, threads: i64) -> PyResult<()> {
+        let threads = thread_count(threads)?;
         if threads == self.pool.threads() {
             return Ok(());
         }
         let next = match self.spare.take() {
             Some(p) if p.threads() == threads => p,
-            _ => thread_pool(Some(threads))?,
+            _ => thread_pool(Some(threads as i64))?,
         };
         self.spare = Some(std::mem::replace(&mut self.pool, next));
         Ok(())
