@@ -2,7 +2,8 @@
 
 - Constant horizontal acceleration a: the free surface settles at the slope atan(a/g).
 - A tank spinning about z at constant rate: paraboloid surface, rise Omega^2 R^2 / 2g within 10 %.
-- Free decay of the first sway mode: period 2 pi / w1, w1^2 = g k tanh(k h), within 3 %.
+- Free decay of the first sway mode: period 2 pi / w1, w1^2 = g k tanh(k h), within 3 %; its
+  damping ratio against water's (slow, and an expected failure of today's scheme).
 - Forced small-amplitude sway off resonance: wall elevation within 15 % of linear theory.
 """
 
@@ -222,6 +223,41 @@ def free_decay_period(  # type: ignore[no-untyped-def]
     return float(2 * np.pi / best), period, ts, eta, excite
 
 
+def damping_ratio(t: np.ndarray, eta: np.ndarray, omega: float) -> float:
+    """The damping ratio of an oscillation decaying at angular frequency `omega` (rad/s): the
+    amplitude of the best sinusoid `a sin(w t) + b cos(w t) + c` over each whole period of
+    `eta(t)`, and the least-squares slope of its logarithm against the periods' mid-times, which
+    is `-zeta omega` for `eta ~ exp(-zeta omega t)`. The method is fixed before any run it
+    judges and is the same for every scheme."""
+    period = 2 * np.pi / omega
+    start, count = t[0], int((t[-1] - t[0]) // period)
+    mids, amplitudes = [], []
+    for k in range(count):
+        inside = (t >= start + k * period) & (t < start + (k + 1) * period)
+        tt = t[inside]
+        basis = np.column_stack([np.sin(omega * tt), np.cos(omega * tt), np.ones_like(tt)])
+        (a, b, _), *_ = np.linalg.lstsq(basis, eta[inside], rcond=None)
+        mids.append(start + (k + 0.5) * period)
+        amplitudes.append(np.hypot(a, b))
+    assert count >= 3, f"{count} whole periods: too few for a damping ratio"
+    slope = np.polyfit(mids, np.log(amplitudes), 1)[0]
+    return float(-slope / omega)
+
+
+@pytest.mark.parametrize("zeta", [0.002, 0.02, 0.05])
+def test_damping_ratio_of_a_known_decay(zeta: float) -> None:
+    """The measurement on its oracle: a damped sinusoid sampled as the wave gauge is (every
+    5 ms, five periods of the first mode, an offset and 1 % noise) gives its damping ratio back
+    within 5 % or 2e-4."""
+    w = linear_omega(1, 0.8, 0.25, 9.81)
+    t = np.arange(1.0, 1.0 + 5 * 2 * np.pi / w, 0.005)
+    wd = w * np.sqrt(1 - zeta**2)
+    eta = 0.01 * np.exp(-zeta * w * t) * np.sin(wd * t + 0.3) + 0.25
+    eta += 1e-4 * np.random.default_rng(1).standard_normal(t.size)
+    got = damping_ratio(t, eta, wd)
+    assert abs(got - zeta) <= max(0.05 * zeta, 2e-4), got
+
+
 @pytest.mark.parametrize(
     "dimension, spacing, breadth, tolerances",
     [
@@ -242,10 +278,12 @@ def test_free_decay_period_of_the_first_sway_mode(
     period = runs[0][1]
     periods = np.array([r[0] for r in runs])
     measured = float(periods.mean())
+    zetas = [free_decay_damping(r) for r in runs]
     print(
         f"\n{dimension}D l0 = {spacing}: free-decay period {measured:.4f} s (runs "
         + ", ".join(f"{p:.4f}" for p in periods)
-        + f"), linear 2 pi/w1 = {period:.4f} s ({measured / period - 1:+.2%})"
+        + f"), linear 2 pi/w1 = {period:.4f} s ({measured / period - 1:+.2%}); damping ratio "
+        + ", ".join(f"{z:.4f}" for z in zetas)
     )
 
     def draw(ax):  # type: ignore[no-untyped-def]
@@ -257,6 +295,29 @@ def test_free_decay_period_of_the_first_sway_mode(
 
     save_plot(tmp_path / f"free_decay_{dimension}d.png", draw)
     assert abs(measured / period - 1) <= 0.03
+
+
+def free_decay_damping(run: tuple) -> float:
+    """The damping ratio of a `free_decay_period` run, over its free decay at its own period."""
+    measured, _, ts, eta, excite = run
+    free = ts >= excite + 0.5
+    return damping_ratio(ts[free], eta[free], 2 * np.pi / measured)
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True, reason="issue 21: the default scheme damps the first sway mode at zeta ~ 0.05"
+)
+def test_free_decay_damping_of_the_first_sway_mode(tmp_path: Path) -> None:
+    """2D free decay of the seed tank's first mode at l0 = 10 mm damps no faster than water's
+    allows: zeta <= 0.005. The laminar boundary-layer estimate for this tank (Keulegan-type:
+    the Stokes layers on the floor and walls) is about 5e-4 in 2D; the bound is issue 21's
+    required figure, written before any run that could tune it, and the measurement
+    (`damping_ratio`) is the same for every scheme. An expected failure until the scheme is
+    fixed: strict, so that it fails once it passes and the mark must go."""
+    zeta = free_decay_damping(free_decay_period(tmp_path, 2, 0.01, 0.0, None))
+    print(f"\n2D l0 = 0.01: free-decay damping ratio {zeta:.4f} (bound 0.005)")
+    assert zeta <= 0.005
 
 
 @pytest.mark.parametrize(
