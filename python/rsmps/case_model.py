@@ -7,14 +7,14 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, make_dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from rsmps.case_schema import ROTATIONS, WALLS
+from rsmps.case_schema import CORE_TABLES, ROTATIONS, WALLS
 
 
 @dataclass(frozen=True)
@@ -58,27 +58,20 @@ class Time:
         return max(0, math.ceil(self.end / self.step - 0.5 - 1e-9))
 
 
-@dataclass(frozen=True)
-class Solver:
-    """The [solver] keys, passed unchanged to the core (docs/core-api.md)."""
+_PYTHON_TYPES = {"float": float, "int": int, "bool": bool, "str": str}
 
-    re_number_density: float
-    re_gradient: float
-    re_laplacian: float
-    gradient_model: str
-    surface_n_low: float
-    surface_n_high: float
-    surface_alpha: float
-    source_gamma: float
-    collision_distance: float
-    collision_coefficient: float
-    wall_clearance: float
-    clamp_negative_pressure: bool
-    pcg_tolerance: float
-    pcg_max_iterations: int
-    preconditioner: str
-    compressibility: float
-    courant_max: float
+_SOLVER_ROWS = [p for p in CORE_TABLES["params"] if p["section"] == "solver"]
+Solver = make_dataclass(
+    "Solver",
+    [
+        (p["key"], _PYTHON_TYPES[p["type"]])
+        for p in CORE_TABLES["params"]
+        if p["section"] == "solver"
+    ],
+    frozen=True,
+)
+Solver.__doc__ = """The [solver] keys, passed unchanged to the core: one field per row of the core's
+parameter table in the solver section (docs/core-api.md)."""
 
 
 @dataclass(frozen=True)
@@ -219,7 +212,8 @@ class Case:
     spacing: float
     """m, l0"""
     time: Time
-    solver: Solver
+    solver: Any
+    """a Solver"""
     probes: tuple[Probe, ...]
     output: Output
     motion: Motion | None = None

@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import subprocess
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -241,6 +242,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--check", action="store_true", help="exit 1 if a file is out of date instead of writing"
     )
     args = parser.parse_args(argv)
+    tables = core_tables()
+    written = CORE_TABLES_FILE.read_text(encoding="utf-8") if CORE_TABLES_FILE.is_file() else ""
+    if not args.check and written != tables:
+        # The schema reads this file when it is imported: the rest is written by a fresh run.
+        CORE_TABLES_FILE.write_text(tables, encoding="utf-8")
+        return subprocess.call([sys.executable, "-m", "rsmps.casedoc"])
     stale = []
     for path, text in generated().items():
         current = path.read_text(encoding="utf-8") if path.is_file() else ""

@@ -61,17 +61,20 @@ pub enum GradientModel {
     /// repels.
     #[default]
     Minimum,
+    /// `(p_i + p_j − p̂_i − p̂_j)`, Khayyer & Gotoh's CMPS (2008): pair-antisymmetric, each
+    /// particle's pressure taken over its own least neighbour pressure.
+    Cmps,
 }
 
 impl Choice for GradientModel {
     fn names(&self) -> &'static [&'static str] {
-        &["sum", "difference", "minimum"]
+        &["sum", "difference", "minimum", "cmps"]
     }
     fn index(&self) -> usize {
         *self as usize
     }
     fn set_index(&mut self, index: usize) {
-        *self = [Self::Sum, Self::Difference, Self::Minimum][index];
+        *self = [Self::Sum, Self::Difference, Self::Minimum, Self::Cmps][index];
     }
 }
 
@@ -80,6 +83,33 @@ impl GradientModel {
         let mut k = Self::default();
         parse_choice("gradient_model", &mut k, name)?;
         Ok(k)
+    }
+}
+
+/// How the pressure equation's source estimates the velocity divergence of `u*`; the
+/// number-density term, weighed by `source_gamma`, is added to each (docs/method.md, "Pressure
+/// Poisson equation").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum SourceModel {
+    /// The MPS divergence operator (with `source_gamma`, Tanaka & Masunaga's mixed source).
+    #[default]
+    Divergence,
+    /// `−(1/n0) Dn/Dt`, the rate of the number density from the kernel's derivative (Khayyer &
+    /// Gotoh 2009, HS).
+    DensityRate,
+    /// The same with the error-compensating term of Khayyer & Gotoh 2011 (ECS).
+    Compensated,
+}
+
+impl Choice for SourceModel {
+    fn names(&self) -> &'static [&'static str] {
+        &["divergence", "hs", "ecs"]
+    }
+    fn index(&self) -> usize {
+        *self as usize
+    }
+    fn set_index(&mut self, index: usize) {
+        *self = [Self::Divergence, Self::DensityRate, Self::Compensated][index];
     }
 }
 
@@ -118,8 +148,10 @@ pub struct Params<const D: usize> {
     pub surface_n_high: f64,
     pub surface_alpha: f64,
     pub source_gamma: f64,
+    pub source_model: SourceModel,
     pub collision_distance: f64,
     pub collision_coefficient: f64,
+    pub stabilization_distance: f64,
     pub wall_clearance: f64,
     pub clamp_negative_pressure: bool,
     /// Tolerance and iteration cap of the conjugate gradients.
@@ -147,8 +179,10 @@ impl<const D: usize> Default for Params<D> {
             surface_n_high: 0.0,
             surface_alpha: 0.0,
             source_gamma: 0.0,
+            source_model: SourceModel::default(),
             collision_distance: 0.0,
             collision_coefficient: 0.0,
+            stabilization_distance: 0.0,
             wall_clearance: 0.0,
             clamp_negative_pressure: false,
             pcg: PcgParams::default(),
@@ -311,7 +345,7 @@ impl<const D: usize> Param<D> {
 
 /// The parameter table: every parameter of [`Params`] but the three every simulation is given
 /// (`spacing`, `time_step`, `gravity`).
-pub fn table<const D: usize>() -> [Param<D>; 20] {
+pub fn table<const D: usize>() -> [Param<D>; 22] {
     use Value::{Bool, Choice as Name, Float, Int};
     let re = Bounds::new(1.0, false, 6.0, true);
     let (unit, fraction) = (
@@ -352,7 +386,8 @@ pub fn table<const D: usize>() -> [Param<D>; 20] {
              "radius for the Laplacian (viscosity, PPE)"),
         row!("gradient_model", "solver", "", Name("minimum"), any, gradient_model,
              "pressure gradient: sum (p_j + p_i, seed eq. 3), difference (p_j - p_i), minimum \
-              (p_j - min p, Koshizuka & Oka 1996)"),
+              (p_j - min p, Koshizuka & Oka 1996), cmps (p_i + p_j - min p_i - min p_j, Khayyer & \
+              Gotoh 2008)"),
         row!("surface_n_low", "solver", "n0", Float(0.8), fraction, surface_n_low,
              at_most "surface_n_high", "n* <= this: surface particle"),
         row!("surface_n_high", "solver", "n0", Float(0.97), fraction, surface_n_high,
@@ -361,10 +396,17 @@ pub fn table<const D: usize>() -> [Param<D>; 20] {
              "in between: surface when |F| > alpha (seed eq. 6)"),
         row!("source_gamma", "solver", "", Float(0.01), unit, source_gamma,
              "gamma of the mixed PPE source term (Tanaka & Masunaga 2010)"),
+        row!("source_model", "solver", "", Name("divergence"), any, source_model,
+             "velocity divergence of the PPE source: divergence (the MPS operator), hs (-Dn/Dt \
+              / n0, Khayyer & Gotoh 2009), ecs (hs with the error-compensating term, 2011)"),
         row!("collision_distance", "solver", "l0", Float(0.85), below_one, collision_distance,
              "approaching pairs closer than this are pushed apart (0: off)"),
         row!("collision_coefficient", "solver", "", Float(0.2), unit, collision_coefficient,
              "restitution of the collision model"),
+        row!("stabilization_distance", "solver", "l0", Float(0.0), below_one,
+             stabilization_distance,
+             "pairs closer than this are pushed back to it after the pressure correction \
+              (dynamic stabilisation, Tsuruta et al. 2013; 0: off)"),
         row!("wall_clearance", "solver", "l0", Float(0.5), below_one, wall_clearance,
              "fluid closer than this to the plane of its nearest wall particle is put back \
               (0: off)"),

@@ -41,6 +41,7 @@ pub mod probes;
 pub mod run_log;
 pub mod simulation;
 pub mod spill;
+pub mod stabilization;
 pub mod step;
 pub mod tank;
 #[cfg(test)]

@@ -7,8 +7,8 @@
 //! would leave the `p_i Σ (r_j − r_i) W / r²` part of the gradient unbalanced and push the fluid
 //! into the walls (the 2D dam break blows up at its corner without them).
 
-use crate::config::GradientModel;
-use crate::kernel::weight;
+use crate::config::{GradientModel, SourceModel};
+use crate::kernel::{weight, weight_derivative};
 use crate::lanes::{dispatch, Rows};
 use crate::neighbors::NeighborList;
 use crate::operator_sums::{self, DensityRadii};
@@ -147,6 +147,8 @@ pub fn laplacian_vector<const D: usize>(
 
 /// Pressure gradient at fluid particles, `(D/n0) Σ (p_j ± p̂_i)/r² (r_j − r_i) W(r_ij)`, with
 /// the reference pressure `p̂_i` of the chosen [`GradientModel`]; zero at wall and dummy rows.
+/// [`GradientModel::Cmps`] is the sum model of the pressure's excess over its local minimum,
+/// which `field` is then ([`excess_over_minimum`]).
 /// One pass over the neighbours: with `f_ij = (r_j − r_i) W / r²` the sum is
 /// `Σ p_j f_ij − p̂_i Σ f_ij`, so the least pressure of the minimum model is found in the same
 /// loop (equal to the two-pass form up to rounding).
@@ -166,11 +168,66 @@ pub fn gradient<const D: usize>(
         }
         let (pf, f, m) = gradient_sums(p.rows(), i, re, field);
         let reference = match model {
-            GradientModel::Sum => -field[i],
+            GradientModel::Sum | GradientModel::Cmps => -field[i],
             GradientModel::Difference => field[i],
             GradientModel::Minimum => m,
         };
         *o = (pf - f * reference) * c;
+    });
+}
+
+/// The velocity divergence of the number density's rate at fluid and wall particles (0 at
+/// dummies): `−(1/n0) Dn/Dt` with `Dn/Dt = Σ W'(r_ij) (u_j − u_i)·(r_j − r_i)/r_ij` (Khayyer &
+/// Gotoh 2009, HS), and with [`SourceModel::Compensated`] the error-compensating term of
+/// Khayyer & Gotoh 2011 added, `−(|ε_i| Dn/Dt + |Dn/Dt| ε_i)/n0`, `ε_i = (n_i − n0)/n0` from
+/// `number_density`. `re` in m; [`SourceModel::Divergence`] leaves `out` as it is.
+pub fn density_rate_divergence<const D: usize>(
+    p: Pairs<D>,
+    re: f64,
+    n0: f64,
+    model: SourceModel,
+    velocity: &[Vector<D>],
+    number_density: &[f64],
+    out: &mut [f64],
+) {
+    if model == SourceModel::Divergence {
+        return;
+    }
+    out.par_iter_mut().enumerate().for_each(|(i, o)| {
+        let mut rate = 0.0;
+        if p.kind[i].has_pressure() {
+            let ui = velocity[i];
+            p.for_each_within(i, re, all, |j, d, r| {
+                rate += weight_derivative(r, re) * (velocity[j] - ui).dot(&d) / r;
+            });
+        }
+        let e = (number_density[i] - n0) / n0;
+        let compensation = match model {
+            SourceModel::Compensated if p.kind[i].has_pressure() => e.abs() * rate + rate.abs() * e,
+            _ => 0.0,
+        };
+        *o = -(rate + compensation) / n0;
+    });
+}
+
+/// `p_i − p̂_i` at every particle, `p̂_i` the least of `p_i` and its neighbours' `p_j` within
+/// `re` (m), for the CMPS gradient; a dummy takes its wall particle's (`wall_of`), as it does
+/// the pressure.
+pub fn excess_over_minimum<const D: usize>(
+    p: Pairs<D>,
+    re: f64,
+    field: &[f64],
+    wall_of: &[u32],
+    out: &mut [f64],
+) {
+    out.par_iter_mut().enumerate().for_each(|(i, o)| {
+        let i = match wall_of[i] {
+            u32::MAX => i,
+            w => w as usize,
+        };
+        let mut least = field[i];
+        p.for_each_within(i, re, all, |j, _, _| least = least.min(field[j]));
+        *o = field[i] - least;
     });
 }
 
@@ -268,6 +325,22 @@ pub(crate) mod tests {
         (pos, nl)
     }
 
+    /// The neighbour list of any set of points (a grid over their bounding box).
+    pub fn neighbors_of<const D: usize>(pos: &[Vector<D>], radius: f64) -> NeighborList {
+        let lo = pos
+            .iter()
+            .fold(Vector::<D>::repeat(f64::INFINITY), |m, x| m.inf(x));
+        let hi = pos
+            .iter()
+            .fold(Vector::<D>::repeat(f64::NEG_INFINITY), |m, x| m.sup(x));
+        let pad = Vector::<D>::repeat(radius);
+        let mut grid = CellGrid::new(lo - pad, hi + pad, radius);
+        grid.build(pos).unwrap();
+        let mut nl = NeighborList::default();
+        nl.build(&grid, pos, radius, |_| false);
+        nl
+    }
+
     fn interior<const D: usize>(x: &Vector<D>, limit: f64) -> bool {
         x.iter().all(|c| c.abs() <= limit + 1e-12)
     }
@@ -290,7 +363,21 @@ pub(crate) mod tests {
         let g = Vector::<D>::from_fn(|d, _| 1.5 - d as f64);
         let phi: Vec<f64> = pos.iter().map(|x| 3.0 + g.dot(x)).collect();
         let mut grad = vec![Vector::<D>::zeros(); pos.len()];
-        gradient(p, re, lc.n0, model, &phi, &mut grad);
+        let mut excess = vec![0.0; pos.len()];
+        excess_over_minimum(p, re, &phi, &vec![u32::MAX; pos.len()], &mut excess);
+        let field = if model == GradientModel::Cmps {
+            &excess
+        } else {
+            &phi
+        };
+        gradient(p, re, lc.n0, model, field, &mut grad);
+        // CMPS subtracts each particle's own least neighbour pressure: on the full lattice
+        // that is the pressure less one constant, so of a linear field it sees nothing.
+        let (g, limit) = if model == GradientModel::Cmps {
+            (Vector::<D>::zeros(), 2.0 * l0)
+        } else {
+            (g, 3.0 * l0)
+        };
         // Laplacian of |x|² (componentwise field (|x|², 0, ..))
         let f: Vec<Vector<D>> = pos
             .iter()
@@ -338,7 +425,7 @@ pub(crate) mod tests {
         }
         let mut checked = 0;
         for i in 0..pos.len() {
-            if interior(&pos[i], 3.0 * l0) {
+            if interior(&pos[i], limit) {
                 checked += 1;
                 assert!((n[i] - lc.n0).abs() < 1e-12 * lc.n0);
                 assert!(
@@ -359,12 +446,122 @@ pub(crate) mod tests {
         assert!(checked > 0);
     }
 
+    /// HS's rate is the number density's time derivative: in a jittered cloud moving with a
+    /// random velocity field, `−n0 ×` the divergence it gives equals the central difference
+    /// of `n(r + t u)` at `t = 0`; ECS adds its term from each particle's `ε`.
+    fn density_rate_is_the_derivative<const D: usize>() {
+        let l0 = 0.01;
+        let re = 2.1 * l0;
+        let (pos, _) = lattice::<D>(4, l0, re);
+        let mut u = crate::test_rng::uniform(7);
+        let mut jitter = |size: f64| Vector::<D>::from_fn(|_, _| size * (2.0 * u() - 1.0));
+        let pos: Vec<Vector<D>> = pos.iter().map(|x| x + jitter(0.2 * l0)).collect();
+        let vel: Vec<Vector<D>> = pos.iter().map(|_| jitter(1.0)).collect();
+        let kind = vec![Kind::Fluid; pos.len()];
+        let n0 = 4.9;
+        let density_at = |t: f64| {
+            let moved: Vec<Vector<D>> = pos.iter().zip(&vel).map(|(x, v)| x + v * t).collect();
+            let nl = neighbors_of(&moved, re);
+            let p = Pairs {
+                positions: &moved,
+                kind: &kind,
+                neighbors: &nl,
+            };
+            let mut n = vec![0.0; pos.len()];
+            number_density(p, re, &mut n);
+            n
+        };
+        let nl = neighbors_of(&pos, re);
+        let p = Pairs {
+            positions: &pos,
+            kind: &kind,
+            neighbors: &nl,
+        };
+        let n = density_at(0.0);
+        let h = 1e-7;
+        let (ahead, behind) = (density_at(h), density_at(-h));
+        let mut hs = vec![0.0; pos.len()];
+        density_rate_divergence(p, re, n0, SourceModel::DensityRate, &vel, &n, &mut hs);
+        let mut ecs = vec![0.0; pos.len()];
+        density_rate_divergence(p, re, n0, SourceModel::Compensated, &vel, &n, &mut ecs);
+        let mut untouched = vec![3.0; pos.len()];
+        density_rate_divergence(p, re, n0, SourceModel::Divergence, &vel, &n, &mut untouched);
+        assert!(untouched.iter().all(|v| *v == 3.0));
+        for i in 0..pos.len() {
+            let rate = (ahead[i] - behind[i]) / (2.0 * h);
+            let got = -n0 * hs[i];
+            assert!(
+                (got - rate).abs() <= 1e-6 * (1.0 + rate.abs()),
+                "{got} vs {rate}"
+            );
+            let e = (n[i] - n0) / n0;
+            let want = -(got + e.abs() * got + got.abs() * e) / n0;
+            assert!((ecs[i] - want).abs() <= 1e-12 * (1.0 + want.abs()));
+        }
+    }
+
+    #[test]
+    fn density_rate_is_the_number_densitys_derivative() {
+        density_rate_is_the_derivative::<2>();
+        density_rate_is_the_derivative::<3>();
+    }
+
+    /// The pair-symmetric gradients (sum, CMPS) exchange equal and opposite forces pair by
+    /// pair: in a jittered cloud with random pressures the gradients sum to zero to rounding;
+    /// the difference and minimum models do not.
+    fn momentum_of_the_gradients<const D: usize>() {
+        let l0 = 0.01;
+        let re = 2.1 * l0;
+        let (pos, _) = lattice::<D>(4, l0, re);
+        let mut u = crate::test_rng::uniform(11);
+        let pos: Vec<Vector<D>> = pos
+            .iter()
+            .map(|x| x + Vector::<D>::from_fn(|_, _| 0.3 * l0 * (2.0 * u() - 1.0)))
+            .collect();
+        let pressure: Vec<f64> = pos.iter().map(|_| 1000.0 * u()).collect();
+        let kind = vec![Kind::Fluid; pos.len()];
+        let nl = neighbors_of(&pos, re);
+        let p = Pairs {
+            positions: &pos,
+            kind: &kind,
+            neighbors: &nl,
+        };
+        let none = vec![u32::MAX; pos.len()];
+        let mut excess = vec![0.0; pos.len()];
+        excess_over_minimum(p, re, &pressure, &none, &mut excess);
+        for (model, symmetric) in [
+            (GradientModel::Sum, true),
+            (GradientModel::Cmps, true),
+            (GradientModel::Difference, false),
+            (GradientModel::Minimum, false),
+        ] {
+            let field = if model == GradientModel::Cmps {
+                &excess
+            } else {
+                &pressure
+            };
+            let mut grad = vec![Vector::<D>::zeros(); pos.len()];
+            gradient(p, re, 4.9, model, field, &mut grad);
+            let total: Vector<D> = grad.iter().sum();
+            let scale: f64 = grad.iter().map(|g| g.norm()).sum();
+            let relative = total.norm() / scale;
+            assert_eq!(relative < 1e-13, symmetric, "{model:?}: {relative:e}");
+        }
+    }
+
+    #[test]
+    fn pair_symmetric_gradients_conserve_momentum() {
+        momentum_of_the_gradients::<2>();
+        momentum_of_the_gradients::<3>();
+    }
+
     #[test]
     fn operators_exact_on_full_lattice_2d() {
         for m in [
             GradientModel::Sum,
             GradientModel::Difference,
             GradientModel::Minimum,
+            GradientModel::Cmps,
         ] {
             exactness::<2>(m);
         }
@@ -376,6 +573,7 @@ pub(crate) mod tests {
             GradientModel::Sum,
             GradientModel::Difference,
             GradientModel::Minimum,
+            GradientModel::Cmps,
         ] {
             exactness::<3>(m);
         }

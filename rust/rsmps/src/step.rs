@@ -5,7 +5,7 @@
 //! writes.
 
 use crate::collision;
-use crate::config::Params;
+use crate::config::{GradientModel, Params};
 use crate::error::Error;
 use crate::free_surface::{self, SurfaceThresholds};
 use crate::lattice::Constants;
@@ -18,6 +18,7 @@ use crate::pressure::PpeCoefficients;
 use crate::probes::ProbeSet;
 use crate::run_log::{PhaseTimes, RunLog, StepStats};
 use crate::spill;
+use crate::stabilization;
 use crate::tank::Tank;
 use crate::wall_guard;
 use crate::workspace::Workspace;
@@ -102,6 +103,7 @@ pub(crate) fn step<const D: usize>(s: Parts<'_, D>) -> Result<(), Error> {
     sec.solve = lap(&mut clock);
     set_pressures(prm, p, w);
     correct(prm, c, p, w);
+    stabilize(prm, c, p, w);
     guard_walls(prm, tank, p, w);
     *step_count += 1;
     check_and_spill(prm, tank, p).map_err(at(*step_count))?;
@@ -271,6 +273,15 @@ pub(crate) fn update_surface<const D: usize>(
         &mut w.divergence,
         &mut w.pressure_neighbors,
     );
+    operators::density_rate_divergence(
+        pairs!(p, w),
+        re,
+        c.n0,
+        prm.source_model,
+        &p.velocities,
+        &p.number_density,
+        &mut w.divergence,
+    );
     let t = SurfaceThresholds {
         n_low: prm.surface_n_low,
         n_high: prm.surface_n_high,
@@ -342,12 +353,20 @@ fn correct<const D: usize>(
     w: &mut Workspace<D>,
 ) {
     let (l0, dt) = (prm.spacing, prm.time_step);
+    let re = prm.re_gradient * l0;
+    let field = if prm.gradient_model == GradientModel::Cmps {
+        w.scalars.resize(p.len(), 0.0);
+        operators::excess_over_minimum(pairs!(p, w), re, &p.pressure, &p.wall_of, &mut w.scalars);
+        &w.scalars
+    } else {
+        &p.pressure
+    };
     operators::gradient(
         pairs!(p, w),
-        prm.re_gradient * l0,
+        re,
         c.n0_gradient,
         prm.gradient_model,
-        &p.pressure,
+        field,
         &mut w.vectors,
     );
     let f = dt / prm.density;
@@ -362,6 +381,44 @@ fn correct<const D: usize>(
                 *u += du;
                 *x += du * dt;
             }
+        });
+}
+
+/// The dynamic stabilisation (off when `stabilization_distance` is 0), after the correction:
+/// the positions before it are `r* = r + (Δt²/ρ) ∇p`, with the gradient the correction left in
+/// the workspace's vectors.
+fn stabilize<const D: usize>(
+    prm: &Params<D>,
+    c: &Constants,
+    p: &mut Particles<D>,
+    w: &mut Workspace<D>,
+) {
+    if !(prm.stabilization_distance > 0.0) {
+        return;
+    }
+    let (l0, dt) = (prm.spacing, prm.time_step);
+    let f = dt * dt / prm.density;
+    w.before.resize(p.len(), Vector::<D>::zeros());
+    w.before
+        .par_iter_mut()
+        .zip(p.positions.par_iter())
+        .zip(w.vectors.par_iter())
+        .for_each(|((b, x), grad)| *b = x + grad * f);
+    stabilization::velocity_changes(
+        pairs!(p, w),
+        &w.before,
+        prm.stabilization_distance * l0,
+        c.n0,
+        dt,
+        &mut w.vectors,
+    );
+    p.velocities
+        .par_iter_mut()
+        .zip(p.positions.par_iter_mut())
+        .zip(w.vectors.par_iter())
+        .for_each(|((u, x), du)| {
+            *u += du;
+            *x += du * dt;
         });
 }
 

@@ -18,6 +18,12 @@ pub struct Workspace<const D: usize> {
     /// One vector per particle: the viscous term, the collision's velocity change, the pressure
     /// gradient and the wall guard's move, each in its phase.
     pub vectors: Vec<Vector<D>>,
+    /// One more vector per particle: the positions before the pressure correction, for the
+    /// dynamic stabilisation.
+    pub before: Vec<Vector<D>>,
+    /// One number per particle: the pressure's excess over its local minimum, for the CMPS
+    /// gradient.
+    pub scalars: Vec<f64>,
     /// Velocity divergence of u* at fluid and wall particles, 1/s (the pressure equation's
     /// source).
     pub divergence: Vec<f64>,
@@ -38,6 +44,8 @@ impl<const D: usize> Workspace<D> {
             grid,
             neighbors: NeighborList::default(),
             vectors: vec![Vector::<D>::zeros(); n],
+            before: Vec::new(),
+            scalars: Vec::new(),
             divergence: vec![0.0; n],
             pressure_neighbors: vec![[0; 3]; n],
             system: PressureSystem::default(),
