@@ -53,7 +53,11 @@ def run_with_mirror_probes(name: str, spacing: float, end: float, mirror: bool):
     if mirror:
         for k in b:
             x, y, z = case.probes[k].position
-            extra.append(sim.add_pressure_probe([x, -y, z], [0.0, 1.0, 0.0], case.probes[k].radius))
+            extra.append(
+                sim.add_pressure_probe(
+                    [x, -y, z], [0.0, 1.0, 0.0], case.probes[k].radius, case.probes[k].diameter
+                )
+            )
     sim.advance_to(end)
     t, p, _ = sim.take_probe_samples()
     cols = extra if mirror else b

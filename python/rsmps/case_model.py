@@ -87,6 +87,8 @@ class Probe:
     """m; None for a force probe"""
     wall: str | None = None
     """force: "x-", "x+", "y-", "y+", "z-" or "z+"; other kinds None"""
+    diameter: float | None = None
+    """pressure: m, the face's diameter; other kinds None"""
 
     def axis_side(self, dimension: int) -> tuple[int, int]:
         """Force probe: (axis index in the D axes, side -1 or +1) of `wall`."""
@@ -103,6 +105,7 @@ class Probe:
         out["position"] = list(self.position)
         if self.kind == "pressure":
             out["normal"] = list(self.normal)
+            out["diameter"] = self.diameter
         out["radius"] = self.radius
         return out
 

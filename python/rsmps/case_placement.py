@@ -127,7 +127,19 @@ def place_probes(
         if kind == "pressure":
             position = v.vector(f"{where}.position", table["position"])
             normal = _pressure_normal(v, where, name, table, position, lattice, boxes)
-            out.append(Probe(name, kind, position, normal, radius))
+            diameter = v.value(
+                f"{where}.diameter",
+                spec["diameter"],
+                table.get("diameter", spec["diameter"].default),
+            )
+            largest = max(lattice.size)
+            if diameter > largest:
+                raise v.fail(
+                    f"{where}.diameter",
+                    diameter,
+                    f"must be at most the tank's largest size, {largest} m",
+                )
+            out.append(Probe(name, kind, position, normal, radius, diameter=diameter))
         elif kind == "elevation":
             position = v.vector(f"{where}.position", table["position"], horizontal=True)
             _check_gauge(v, where, name, position, lattice, boxes)

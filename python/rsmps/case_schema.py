@@ -231,6 +231,15 @@ SCHEMA: dict[str, dict[str, Key]] = {
             "1.2 particles.spacing (elevation)",
             POSITIVE,
         ),
+        "diameter": Key(
+            "float",
+            "m",
+            0.005,
+            "pressure only: diameter of the sensor's face (a disc on the wall, a segment in 2D), "
+            "whose mean pressure is the sample; at most the tank's largest size; default: 5 mm, a "
+            "model-scale transducer",
+            POSITIVE,
+        ),
         "wall": Key(
             "str",
             "",
@@ -294,7 +303,7 @@ DEFAULT_DATA_DIR = Path(__file__).resolve().parents[2].parent / "shared" / "data
 WALLS = {"x-": (0, -1), "x+": (0, 1), "y-": (1, -1), "y+": (1, 1), "z-": (2, -1), "z+": (2, 1)}
 """Force-probe wall name -> (3D axis, side)."""
 PROBE_KEYS = {
-    "pressure": ("name", "kind", "position", "normal", "radius"),
+    "pressure": ("name", "kind", "position", "normal", "radius", "diameter"),
     "elevation": ("name", "kind", "position", "radius"),
     "force": ("name", "kind", "wall"),
 }

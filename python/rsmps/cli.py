@@ -234,7 +234,10 @@ def _info(args: argparse.Namespace) -> int:
     lines.extend(_motion_lines(case))
     for p in case.probes:
         if p.kind == "pressure":
-            where = f"at {_vec(p.position)} m, normal {_vec(p.normal)}, radius {p.radius:g} m"
+            where = (
+                f"at {_vec(p.position)} m, normal {_vec(p.normal)}, face {p.diameter:g} m, "
+                f"radius {p.radius:g} m"
+            )
         elif p.kind == "elevation":
             where = f"on the vertical line {_vec(p.position)} m, radius {p.radius:g} m"
         else:

@@ -40,9 +40,11 @@ if TYPE_CHECKING:
     from rsmps.case_model import Case
 
 PRESSURE_METHOD = (
-    "p = sum W(r_j) p_j / sum W(r_j) over the fluid and wall particles j within `radius` of the "
-    "sensor point, W the MPS kernel of seed eq. (2) with re = radius; raw, unfiltered. "
-    "validity = sum over fluid particles of W / the same sum over the lattice nodes at least one "
+    "p = the mean pressure over the sensor's face, a disc (2D: a segment) of `diameter` on the "
+    "wall centred on the sensor point, each point of the face taking the pressure of its nearest "
+    "wall particle in the wall plane; raw, unfiltered, one sample per step by default. "
+    "validity = sum over the fluid particles within `radius` of W (the MPS kernel of seed eq. (2), "
+    "re = radius) / the same sum over the lattice nodes at least one "
     "spacing inside the wall: about 1 when wetted (above 1 when compressed), 0 when dry."
 )
 """Description of the pressure probe stored with each probe (the core computes the average)."""
@@ -171,6 +173,7 @@ class ResultsWriter:
                 g.attrs["radius"] = float(p.radius or 0.0)
             if p.kind == "pressure":
                 g.attrs["normal"] = np.asarray(p.normal)
+                g.attrs["diameter"] = float(p.diameter or 0.0)
             g.attrs["units"] = units
             g.attrs["method"] = METHODS[p.kind]
             for name in ("time", "value", "validity"):

@@ -101,8 +101,8 @@ def create_simulation(
     )
     for p in case.probes:
         if p.kind == "pressure":
-            assert p.radius is not None
-            sim.add_pressure_probe(list(p.position), list(p.normal), p.radius)
+            assert p.radius is not None and p.diameter is not None
+            sim.add_pressure_probe(list(p.position), list(p.normal), p.radius, p.diameter)
         elif p.kind == "elevation":
             assert p.radius is not None
             sim.add_elevation_probe(list(p.position), p.radius)

@@ -229,17 +229,19 @@ impl Simulation {
         with_sim!(&self.inner, s, _D => s.constants().lambda)
     }
 
-    /// Adds a wall pressure sensor at `position` with inward `normal` and sensing `radius` (m).
+    /// Adds a wall pressure sensor at `position` with inward `normal`: a face of `diameter`
+    /// whose validity counts the fluid within `radius` (m).
     fn add_pressure_probe(
         &mut self,
         position: Vec<f64>,
         normal: Vec<f64>,
         radius: f64,
+        diameter: f64,
     ) -> PyResult<usize> {
         with_sim!(&mut self.inner, s, D => {
             let x = vector::<D>("position", &position)?;
             let n = vector::<D>("normal", &normal)?;
-            s.add_pressure_probe(x, n, radius).map_err(to_py)
+            s.add_pressure_probe(x, n, radius, diameter).map_err(to_py)
         })
     }
 

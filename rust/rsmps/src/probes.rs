@@ -1,11 +1,14 @@
 //! Probes sampled at a fixed rate: wall pressure sensors, wave gauges and wall forces.
 //!
-//! A sensor is a point on a wall with its inward normal and a sensing radius `rs`. Its sample is
-//! the kernel-weighted mean of the pressures of the fluid and wall particles within `rs`:
-//! `p = Σ W(|x_j − x_s|, rs) p_j / Σ W(|x_j − x_s|, rs)` (seed eq. 2 as the weight), raw, without
-//! filtering. Its validity is how much fluid it saw: `Σ_fluid W / Σ_ref W`, where the reference
-//! sums the same weight over the lattice nodes at least one spacing inside the wall, i.e. a
-//! fully wetted sensor reads about 1 and a dry one 0.
+//! A sensor is a face on a wall: a disc (a segment in 2D) of diameter `ds` centred on a point of
+//! the wall plane, with the wall's inward normal. Its sample is the mean pressure over the face,
+//! raw, without filtering: every point of the face takes the pressure of its nearest wall
+//! particle in the plane (the wall particles sit on it, each the centre of an `l0`-wide patch),
+//! averaged over points spread evenly on the face, so a particle's share is the part of the face
+//! its patch covers. Its validity is how much fluid is near: `Σ_fluid W / Σ_ref W` within the
+//! sensing radius `rs` (seed eq. 2 as the weight), where the reference sums the same weight over
+//! the lattice nodes at least one spacing inside the wall, i.e. a fully wetted sensor reads
+//! about 1 and a dry one 0.
 //!
 //! A wave gauge is a vertical line at `x` (2D) or `(x, y)` (3D). Along it, the fluid fraction
 //! `φ(z) = Σ_fluid w(|x_j − p(z)|) / w_full` uses the smooth Wendland C² weight `w` of support
@@ -29,20 +32,34 @@ pub struct PressureProbe<const D: usize> {
     pub position: Vector<D>,
     /// Unit inward normal.
     pub normal: Vector<D>,
-    /// Sensing radius, m.
+    /// Sensing radius of the validity, m.
     pub radius: f64,
+    /// Diameter of the face, m.
+    pub diameter: f64,
+    /// The face's points, offsets from `position` in the wall plane, m.
+    face: Vec<Vector<D>>,
+    l0: f64,
     reference: f64,
 }
 
 impl<const D: usize> PressureProbe<D> {
-    /// A sensor at `position` with inward `normal` (normalised here) and radius `rs` (m);
-    /// `l0` is the particle spacing, used for the wetted reference weight.
-    pub fn new(position: Vector<D>, normal: Vector<D>, radius: f64, l0: f64) -> Option<Self> {
+    /// A sensor at `position` with inward `normal` (normalised here), validity radius `rs` and
+    /// face diameter `ds` (m); `l0` is the particle spacing, used for the wetted reference weight
+    /// and the density of the face's points.
+    pub fn new(
+        position: Vector<D>,
+        normal: Vector<D>,
+        radius: f64,
+        diameter: f64,
+        l0: f64,
+    ) -> Option<Self> {
         let len = normal.norm();
-        if !(len > 0.0 && radius > 0.0 && radius.is_finite()) {
+        let positive = |x: f64| x > 0.0 && x.is_finite();
+        if !(len > 0.0 && positive(radius) && positive(diameter)) {
             return None;
         }
         let normal = normal / len;
+        let face = face_points(&normal, diameter, l0);
         let m = (radius / l0).ceil() as i64 + 1;
         let mut reference = 0.0;
         for_each_offset::<D>(m, |k| {
@@ -55,6 +72,9 @@ impl<const D: usize> PressureProbe<D> {
             position,
             normal,
             radius,
+            diameter,
+            face,
+            l0,
             reference,
         })
     }
@@ -67,20 +87,37 @@ impl<const D: usize> PressureProbe<D> {
         kind: &[Kind],
         pressure: &[f64],
     ) -> (f64, f64) {
-        let reach = grid.reach(self.radius);
-        let (mut sw, mut swp, mut fluid) = (0.0, 0.0, 0.0);
+        let l0 = self.l0;
+        let near = 0.5 * self.diameter + l0;
+        let reach = grid.reach(self.radius.max(near));
+        let (mut fluid, mut walls) = (0.0, Vec::new());
         grid.for_each_near(&self.position, reach, |j| {
-            if kind[j] == Kind::Dummy {
-                return;
-            }
-            let w = weight((positions[j] - self.position).norm(), self.radius);
-            sw += w;
-            swp += w * pressure[j];
-            if kind[j] == Kind::Fluid {
-                fluid += w;
+            let offset = positions[j] - self.position;
+            match kind[j] {
+                Kind::Fluid => fluid += weight(offset.norm(), self.radius),
+                Kind::Wall
+                    if offset.dot(&self.normal).abs() <= 0.5 * l0 && offset.norm() < near =>
+                {
+                    walls.push((j, offset))
+                }
+                _ => {}
             }
         });
-        let p = if sw > 0.0 { swp / sw } else { 0.0 };
+        // The nearest wall particle of each point (the first of equals in grid order).
+        let mut sum = 0.0;
+        if !walls.is_empty() {
+            for q in &self.face {
+                let mut best = (f64::INFINITY, 0.0);
+                for &(j, offset) in &walls {
+                    let d2 = (offset - q).norm_squared();
+                    if d2 < best.0 {
+                        best = (d2, pressure[j]);
+                    }
+                }
+                sum += best.1;
+            }
+        }
+        let p = sum / self.face.len() as f64;
         let validity = if self.reference > 0.0 {
             fluid / self.reference
         } else {
@@ -88,6 +125,45 @@ impl<const D: usize> PressureProbe<D> {
         };
         (p, validity)
     }
+}
+
+/// Points spread evenly over a face of diameter `diameter` perpendicular to `normal` (a unit
+/// vector), as offsets from its centre: the centres of a square grid's cells inside the disc (of
+/// a segment's in 2D), at least 64 across and eight per `l0`: a patch's share of the face is
+/// then within 1/64 of the part it covers.
+fn face_points<const D: usize>(normal: &Vector<D>, diameter: f64, l0: f64) -> Vec<Vector<D>> {
+    let across = (8.0 * diameter / l0).ceil().clamp(64.0, 1024.0) as usize;
+    let h = diameter / across as f64;
+    let coordinate = |k: usize| (k as f64 + 0.5) * h - 0.5 * diameter;
+    // An orthonormal basis of the plane: the axes least aligned with the normal, made
+    // perpendicular to it and to each other.
+    let mut basis: Vec<Vector<D>> = Vec::new();
+    let mut axes: Vec<usize> = (0..D).collect();
+    axes.sort_by(|a, b| normal[*a].abs().total_cmp(&normal[*b].abs()));
+    for &a in &axes[..D - 1] {
+        let mut e = Vector::<D>::zeros();
+        e[a] = 1.0;
+        e -= normal * normal[a];
+        for b in &basis {
+            e -= b * b.dot(&e);
+        }
+        basis.push(e.normalize());
+    }
+    let mut points = Vec::new();
+    let r2 = 0.25 * diameter * diameter;
+    let count = if D == 3 { across * across } else { across };
+    for k in 0..count {
+        let (s, t) = (coordinate(k % across), coordinate(k / across));
+        let q = if D == 3 {
+            basis[0] * s + basis[1] * t
+        } else {
+            basis[0] * s
+        };
+        if D != 3 || s * s + t * t <= r2 {
+            points.push(q);
+        }
+    }
+    points
 }
 
 /// Wendland C² weight of support `2h` in D dimensions, up to a constant.
@@ -273,5 +349,62 @@ impl<const D: usize> ProbeSet<D> {
         } else {
             time
         };
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A wall of wall particles at spacing `l0` on the plane `x = 0` (the fluid side `x > 0`
+    /// one fluid particle deep), pressures `p(y, z)`; the sensor's reading at `centre`.
+    fn reading<const D: usize>(
+        centre: Vector<D>,
+        diameter: f64,
+        p: impl Fn(&Vector<D>) -> f64,
+    ) -> f64 {
+        let l0 = 0.004;
+        let (mut positions, mut kind) = (Vec::new(), Vec::new());
+        for_each_offset::<D>(8, |k| {
+            let x = Vector::<D>::from_fn(|d, _| k[d] as f64 * l0);
+            if k[0] == 0 || k[0] == 1 {
+                positions.push(x);
+                kind.push(if k[0] == 0 { Kind::Wall } else { Kind::Fluid });
+            }
+        });
+        let pressure: Vec<f64> = positions.iter().map(&p).collect();
+        let mut grid = CellGrid::new(
+            Vector::<D>::repeat(-0.04),
+            Vector::<D>::repeat(0.04),
+            2.1 * l0,
+        );
+        grid.build(&positions).unwrap();
+        let normal = Vector::<D>::from_fn(|d, _| if d == 0 { 1.0 } else { 0.0 });
+        let probe = PressureProbe::new(centre, normal, 2.1 * l0, diameter, l0).unwrap();
+        probe.sample(&grid, &positions, &kind, &pressure).0
+    }
+
+    /// The face's mean is each wall particle's pressure weighted by the part of the face its
+    /// patch covers: in 2D a 5 mm face from y = -1.5 to 3.5 mm over patches [-2, 2] and [2, 6]
+    /// mm reads (3.5 p_0 + 1.5 p_4)/5, within 1/64 of the jump; a face inside one patch reads
+    /// its particle's pressure; a uniform pressure reads itself in 3D.
+    #[test]
+    fn a_face_reads_the_mean_over_the_patches_it_covers() {
+        let step = |x: &Vector<2>| if x[1] < 0.002 { 1000.0 } else { 2000.0 };
+        let got = reading(Vector::<2>::new(0.0, 0.001), 0.005, step);
+        let want = (3.5 * 1000.0 + 1.5 * 2000.0) / 5.0;
+        assert!((got - want).abs() <= 1000.0 / 64.0, "{got} vs {want}");
+        let by_particle = |x: &Vector<2>| 100.0 * (x[1] / 0.004).round();
+        assert_eq!(
+            reading(Vector::<2>::new(0.0, 0.0081), 0.003, by_particle),
+            200.0
+        );
+        let got = reading(Vector::<3>::new(0.0, 0.001, -0.002), 0.005, |_| 1234.5);
+        assert!((got - 1234.5).abs() < 1e-9, "{got}");
+        let by_particle = |x: &Vector<3>| 100.0 * (x[1] / 0.004).round() + (x[2] / 0.004).round();
+        assert_eq!(
+            reading(Vector::<3>::new(0.0, 0.0081, -0.004), 0.003, by_particle),
+            199.0
+        );
     }
 }

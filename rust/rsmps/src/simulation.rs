@@ -223,12 +223,14 @@ impl<const D: usize> Simulation<D> {
         self.params.preconditioner
     }
 
-    /// Adds a wall pressure sensor; returns its index. `radius` in m.
+    /// Adds a wall pressure sensor, a face of `diameter` with the validity radius `radius` (both
+    /// in m; see [`PressureProbe`]); returns its index.
     pub fn add_pressure_probe(
         &mut self,
         position: Vector<D>,
         normal: Vector<D>,
         radius: f64,
+        diameter: f64,
     ) -> Result<usize, Error> {
         if self.tank.outside(&position) {
             return Err(Error::InvalidInput(format!(
@@ -236,10 +238,11 @@ impl<const D: usize> Simulation<D> {
                 position.as_slice()
             )));
         }
-        let probe =
-            PressureProbe::new(position, normal, radius, self.params.spacing).ok_or_else(|| {
+        let probe = PressureProbe::new(position, normal, radius, diameter, self.params.spacing)
+            .ok_or_else(|| {
                 Error::InvalidInput(format!(
-                    "probe needs a non-zero normal and a radius > 0 (normal {:?}, radius {radius})",
+                    "probe needs a non-zero normal, a radius > 0 and a diameter > 0 (normal \
+                         {:?}, radius {radius}, diameter {diameter})",
                     normal.as_slice()
                 ))
             })?;

@@ -1,7 +1,7 @@
 //! One semi-implicit MPS time step (docs/method.md, "Time step"), as the list of its phases:
 //! neighbours → explicit prediction → collision → number density and free surface → pressure
 //! equation (assembly, preconditioner, PCG) → pressures and the pressure-gradient correction →
-//! wall guard → checks and spills → probes. Each phase is a function of the parts it reads and
+//! dynamic stabilisation → wall guard → checks and spills → probes. Each phase is a function of the parts it reads and
 //! writes.
 
 use crate::collision;

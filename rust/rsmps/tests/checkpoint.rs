@@ -20,8 +20,13 @@ fn tank() -> Simulation<3> {
     let vel = vec![Vector::<3>::zeros(); pos.len()];
     let params = Params::new(0.01, 5e-4, Vector::<3>::new(0.0, 0.0, -9.81));
     let mut sim = Simulation::new(params, pos, vel, kind, lo, hi).unwrap();
-    sim.add_pressure_probe(Vector::<3>::new(0.0, 0.04, 0.03), Vector::<3>::x(), 0.021)
-        .unwrap();
+    sim.add_pressure_probe(
+        Vector::<3>::new(0.0, 0.04, 0.03),
+        Vector::<3>::x(),
+        0.021,
+        0.005,
+    )
+    .unwrap();
     sim.add_elevation_probe(&[0.2, 0.04], 0.012).unwrap();
     sim.add_force_probe(0, 1).unwrap();
     sim.set_motion(Motion {
