@@ -69,3 +69,31 @@ def test_numerical_trouble_is_a_solver_error(case_2d):
     e = raised(sim.advance_to, 0.01)
     assert type(e) is SolverError and e.args[0].startswith("at t = ")
     assert sim.time < 0.01
+
+
+def test_non_finite_or_impossible_api_input_is_a_case_error(case_2d):
+    """Refused up front, naming the value: an end time that is not finite (it stepped forever),
+    a force probe's side other than +-1, a pressure probe at a non-finite position (it read
+    0 Pa)."""
+    sim = create_simulation(case_2d, build_tank(case_2d), threads=1)
+    for t, shown in ((float("nan"), "NaN"), (float("inf"), "inf")):
+        e = raised(sim.advance_to, t)
+        assert type(e) is CaseError and shown in str(e), e
+    e = raised(sim.add_force_probe, 0, 5)
+    assert type(e) is CaseError and "side" in str(e), e
+    e = raised(sim.add_pressure_probe, [float("nan"), 0.05], [1.0, 0.0], 0.021, 0.005)
+    assert type(e) is CaseError and "NaN" in str(e), e
+    assert sim.time == 0.0
+
+
+def test_a_wave_gauge_half_way_between_two_columns_has_a_floor(tmp_path):
+    """A gauge line half-way between two lattice columns is within half a spacing of both:
+    x = 0.294 m in a 0.6 m tank at l0 = 4 mm lies 0.0020000000000000018 m from the wall
+    particles at 0.292 and 0.296 m, and rounding must not make it neither's."""
+    text = CASE_2D.replace("size = [0.4, 0.3]", "size = [0.6, 0.3]")
+    text = text.replace("spacing = 0.01", "spacing = 0.004").replace("[-0.2, 0.05]", "[-0.3, 0.05]")
+    path = tmp_path / "gauge.toml"
+    path.write_text(text, encoding="utf-8")
+    case = rsmps.load_case(path)
+    sim = create_simulation(case, build_tank(case), threads=1)
+    sim.add_elevation_probe([0.294], 0.0048)

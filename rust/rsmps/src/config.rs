@@ -7,7 +7,7 @@
 //! parameter docs are generated. A new parameter is a field of [`Params`] and a row of the
 //! table. Defaults are the seed paper's values where it gives them.
 
-use crate::error::Error;
+use crate::error::{Error, Number};
 use crate::linalg::pcg::PcgParams;
 use crate::Vector;
 use std::fmt;
@@ -229,8 +229,8 @@ impl Bounds {
 
 impl fmt::Display for Bounds {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let (lo, hi) = (self.low, self.high);
-        match (lo == f64::NEG_INFINITY, hi == f64::INFINITY) {
+        let (lo, hi) = (Number(self.low), Number(self.high));
+        match (self.low == f64::NEG_INFINITY, self.high == f64::INFINITY) {
             (true, true) if !self.low_inclusive && !self.high_inclusive => write!(f, "finite"),
             (false, true) if !self.high_inclusive => {
                 write!(f, "{} {lo}", if self.low_inclusive { "≥" } else { ">" })
@@ -266,7 +266,7 @@ pub enum Value {
 impl fmt::Display for Value {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            Value::Float(v) => write!(f, "{v}"),
+            Value::Float(v) => write!(f, "{}", Number(*v)),
             Value::Int(v) => write!(f, "{v}"),
             Value::Bool(v) => write!(f, "{v}"),
             Value::Choice(v) => write!(f, "{v:?}"),
@@ -412,7 +412,7 @@ pub fn table<const D: usize>() -> [Param<D>; 22] {
               (0: off)"),
         row!("clamp_negative_pressure", "solver", "", Bool(true), any, clamp_negative_pressure,
              "p < 0 set to 0 after the solve"),
-        row!("pcg_tolerance", "solver", "", Float(1e-8), Bounds::new(0.0, false, 1.0, false),
+        row!("pcg_tolerance", "solver", "", Float(1e-8), Bounds::new(1e-14, true, 1.0, false),
              pcg.tolerance, "relative residual |r|/|b| of the PCG"),
         row!("pcg_max_iterations", "solver", "", Int(2000), at_least_one, pcg.max_iterations,
              "PCG iteration limit"),
@@ -483,7 +483,7 @@ impl<const D: usize> Params<D> {
     pub fn validate(&self) -> Result<(), Error> {
         for (name, v) in [("spacing", self.spacing), ("time_step", self.time_step)] {
             if !Bounds::POSITIVE.contains(v) {
-                return Err(Error::param(name, v, "must be > 0"));
+                return Err(Error::param(name, Number(v), "must be > 0"));
             }
         }
         if self.gravity.iter().any(|g| !g.is_finite()) {
@@ -519,7 +519,7 @@ impl<const D: usize> Params<D> {
                         return Err(Error::param(
                             row.key,
                             value,
-                            &format!("must be ≤ {other} = {l}"),
+                            &format!("must be ≤ {other} = {}", Number(l)),
                         ));
                     }
                 }
@@ -621,6 +621,8 @@ mod tests {
             ("re_laplacian", 6.0, true),
             ("source_gamma", 1.0, true),
             ("pcg_tolerance", 1.0, false),
+            ("pcg_tolerance", 1e-14, true),
+            ("pcg_tolerance", 1e-300, false),
             ("courant_max", f64::INFINITY, false),
             ("spill_height", f64::INFINITY, true),
             ("spill_height", f64::NAN, false),
@@ -630,7 +632,7 @@ mod tests {
             let got = with(key, v);
             assert_eq!(got.is_ok(), ok, "{key} = {v}: {got:?}");
             if let Err(m) = got {
-                assert!(m.contains(key), "{m}");
+                assert!(m.contains(key) && !m.contains("0000000"), "{m}");
             }
         }
     }

@@ -32,6 +32,23 @@ impl Error {
     }
 }
 
+/// A number as a message shows it: in full where that is short, else in exponent form (Rust's
+/// plain `{}` writes 1e-300 with 300 digits).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Number(pub f64);
+
+impl fmt::Display for Number {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let v = self.0;
+        let a = v.abs();
+        if v == 0.0 || !v.is_finite() || (1e-4..1e15).contains(&a) {
+            write!(f, "{v}")
+        } else {
+            write!(f, "{v:e}")
+        }
+    }
+}
+
 impl fmt::Display for Error {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
@@ -55,3 +72,29 @@ impl fmt::Display for Error {
 }
 
 impl std::error::Error for Error {}
+
+#[cfg(test)]
+mod tests {
+    use super::Number;
+
+    #[test]
+    fn numbers_show_short() {
+        let shown = [
+            1e-300,
+            1e-5,
+            1e-4,
+            0.5,
+            0.0,
+            123.25,
+            1e15,
+            -2e20,
+            f64::INFINITY,
+            f64::NAN,
+        ]
+        .map(|v| Number(v).to_string());
+        assert_eq!(
+            shown,
+            ["1e-300", "1e-5", "0.0001", "0.5", "0", "123.25", "1e15", "-2e20", "inf", "NaN"]
+        );
+    }
+}

@@ -232,7 +232,7 @@ impl<const D: usize> Simulation<D> {
         radius: f64,
         diameter: f64,
     ) -> Result<usize, Error> {
-        if self.tank.outside(&position) {
+        if position.iter().any(|x| !x.is_finite()) || self.tank.outside(&position) {
             return Err(Error::InvalidInput(format!(
                 "probe position {:?} lies outside the domain",
                 position.as_slice()
@@ -275,7 +275,10 @@ impl<const D: usize> Simulation<D> {
                 "wave gauge radius {radius} must be > 0"
             )));
         }
-        let near = |x: &Vector<D>| (0..D - 1).all(|d| (x[d] - line[d]).abs() <= 0.5 * l0);
+        // Within half a spacing, with room for rounding: a line half-way between two columns
+        // has both below it.
+        let half = 0.5 * l0 * (1.0 + 1e-9);
+        let near = |x: &Vector<D>| (0..D - 1).all(|d| (x[d] - line[d]).abs() <= half);
         let floor = self
             .particles
             .positions
@@ -301,7 +304,7 @@ impl<const D: usize> Simulation<D> {
     /// Adds a force probe on the outermost wall plane along `axis` at its low (`side < 0`) or
     /// high (`side > 0`) end.
     pub fn add_force_probe(&mut self, axis: usize, side: i32) -> Result<usize, Error> {
-        if axis >= D || side == 0 {
+        if axis >= D || side.abs() != 1 {
             return Err(Error::InvalidInput(format!(
                 "force probe: axis {axis} must be < {D} and side ±1, got {side}"
             )));
@@ -415,6 +418,11 @@ impl<const D: usize> Simulation<D> {
         t: f64,
         mut interrupted: impl FnMut() -> bool + Send,
     ) -> Result<(), Error> {
+        if !t.is_finite() {
+            return Err(Error::InvalidInput(format!(
+                "advance_to: the end time {t} must be finite"
+            )));
+        }
         rayon::scope(|_| {
             while self.time() < t - 0.5 * self.params.time_step {
                 self.step_in_pool()?;

@@ -6,7 +6,7 @@
 
 use crate::collision;
 use crate::config::{GradientModel, Params};
-use crate::error::Error;
+use crate::error::{Error, Number};
 use crate::free_surface::{self, SurfaceThresholds};
 use crate::lattice::Constants;
 use crate::linalg::PcgInfo;
@@ -511,7 +511,7 @@ fn check<const D: usize>(prm: &Params<D>, tank: &Tank<D>, p: &Particles<D>) -> R
             "moves at {:.4} m/s, Courant number {:.4} > courant_max {}",
             u.norm(),
             u.norm() * prm.time_step / prm.spacing,
-            prm.courant_max
+            Number(prm.courant_max)
         )
     };
     Err(format!(
