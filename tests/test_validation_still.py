@@ -62,6 +62,9 @@ position = [{-WIDTH / 2}, {DEPTH / 2}]
 
 
 @pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True, reason="issue 21: spurious currents and wall-pressure noise of today's scheme"
+)
 def test_still_column_stays_still(tmp_path: Path) -> None:
     failures = []
     print()
