@@ -34,7 +34,7 @@ def still_column(tmp_path: Path, step: float) -> tuple[float, float, float]:
 name = "still column"
 dimension = 2
 [tank]
-size = [{WIDTH}, 0.35]
+size = [{WIDTH}, {120 * SPACING:.5f}]
 [fluid]
 depth = {DEPTH}
 [particles]
