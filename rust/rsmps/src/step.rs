@@ -1,8 +1,8 @@
 //! One semi-implicit MPS time step (docs/method.md, "Time step"), as the list of its phases:
 //! neighbours → explicit prediction → collision → number density and free surface → pressure
 //! equation (assembly, preconditioner, PCG) → pressures and the pressure-gradient correction →
-//! dynamic stabilisation → wall guard → checks and spills → probes. Each phase is a function of the parts it reads and
-//! writes.
+//! dynamic stabilisation → wall guard → checks and spills → probes. Each phase is a function of
+//! the parts it reads and writes.
 
 use crate::collision;
 use crate::config::{GradientModel, Params};
@@ -235,10 +235,16 @@ fn collide<const D: usize>(prm: &Params<D>, p: &mut Particles<D>, w: &mut Worksp
         prm.collision_coefficient,
         &mut w.vectors,
     );
+    kick(p, &w.vectors, dt);
+}
+
+/// Velocity changes `Δu` applied with the move they make within the
+/// step: `u += Δu`, `r += Δt Δu`.
+fn kick<const D: usize>(p: &mut Particles<D>, changes: &[Vector<D>], dt: f64) {
     p.velocities
         .par_iter_mut()
         .zip(p.positions.par_iter_mut())
-        .zip(w.vectors.par_iter())
+        .zip(changes.par_iter())
         .for_each(|((u, x), du)| {
             *u += du;
             *x += du * dt;
@@ -412,14 +418,7 @@ fn stabilize<const D: usize>(
         dt,
         &mut w.vectors,
     );
-    p.velocities
-        .par_iter_mut()
-        .zip(p.positions.par_iter_mut())
-        .zip(w.vectors.par_iter())
-        .for_each(|((u, x), du)| {
-            *u += du;
-            *x += du * dt;
-        });
+    kick(p, &w.vectors, dt);
 }
 
 /// The wall guard, the step's last move (off when `wall_clearance` is 0).

@@ -16,7 +16,8 @@ pub struct Workspace<const D: usize> {
     pub grid: CellGrid<D>,
     pub neighbors: NeighborList,
     /// One vector per particle: the viscous term, the collision's velocity change, the pressure
-    /// gradient and the wall guard's move, each in its phase.
+    /// gradient, the dynamic stabilisation's velocity change and the wall guard's move, each in
+    /// its phase.
     pub vectors: Vec<Vector<D>>,
     /// One more vector per particle: the positions before the pressure correction, for the
     /// dynamic stabilisation.
