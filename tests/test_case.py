@@ -32,7 +32,7 @@ def test_valid_case_loads_with_defaults(write_case):
         assert getattr(case.solver, name) == key.default
     (probe,) = case.probes
     assert probe.normal == (1.0, 0.0)  # inward normal of the left wall
-    assert probe.radius == pytest.approx(2.1 * 0.01)
+    assert probe.radius == pytest.approx(2.1 * 0.01) and probe.diameter == 0.005
     assert case.output.probe_rate == pytest.approx(1 / 5e-4)
     assert case.output.snapshot_interval == 0.0
 
@@ -162,6 +162,15 @@ def test_probe_off_the_wall_is_rejected(write_case):
     with pytest.raises(CaseError) as e:
         load_case(write_case(replace(CASE_2D, "[-0.2, 0.05]", "[-0.1, 0.05]")))
     assert "probes[0].position" in str(e.value) and "not on a tank wall" in str(e.value)
+
+
+def test_a_sensor_face_is_positive_and_no_larger_than_the_tank(write_case):
+    faced = replace(CASE_2D, "position = [-0.2, 0.05]", "position = [-0.2, 0.05]\ndiameter = 0.02")
+    assert load_case(write_case(faced)).probes[0].diameter == 0.02
+    for bad, why in (("0.0", "must be > 0"), ("0.5", "at most the tank's largest size, 0.4 m")):
+        text = faced.replace("diameter = 0.02", f"diameter = {bad}")
+        with pytest.raises(CaseError, match=f"probes\\[0\\]\\.diameter = {bad}.*{why}"):
+            load_case(write_case(text))
 
 
 def test_probe_outside_the_tank_is_rejected(write_case):

@@ -63,11 +63,7 @@ _PYTHON_TYPES = {"float": float, "int": int, "bool": bool, "str": str}
 _SOLVER_ROWS = [p for p in CORE_TABLES["params"] if p["section"] == "solver"]
 Solver = make_dataclass(
     "Solver",
-    [
-        (p["key"], _PYTHON_TYPES[p["type"]])
-        for p in CORE_TABLES["params"]
-        if p["section"] == "solver"
-    ],
+    [(p["key"], _PYTHON_TYPES[p["type"]]) for p in _SOLVER_ROWS],
     frozen=True,
 )
 Solver.__doc__ = """The [solver] keys, passed unchanged to the core: one field per row of the core's
