@@ -4,11 +4,11 @@
 
 mod common;
 
-use common::sloshing_tank;
+use common::{sloshing_simulation, sloshing_tank};
 use rsmps::motion::{Dof, Harmonic, Motion};
 use rsmps::particles::Values;
 use rsmps::step::REORDER_INTERVAL;
-use rsmps::{Error, Params, Simulation, State, Vector};
+use rsmps::{Error, Simulation, State, Vector};
 
 const STEPS: u64 = 80;
 const SPLIT: u64 = 40;
@@ -16,17 +16,7 @@ const SPLIT: u64 = 40;
 /// A swaying copy of the determinism tank with one probe of each kind, sampled every third
 /// step.
 fn tank() -> Simulation<3> {
-    let (pos, kind, lo, hi) = sloshing_tank();
-    let vel = vec![Vector::<3>::zeros(); pos.len()];
-    let params = Params::new(0.01, 5e-4, Vector::<3>::new(0.0, 0.0, -9.81));
-    let mut sim = Simulation::new(params, pos, vel, kind, lo, hi).unwrap();
-    sim.add_pressure_probe(
-        Vector::<3>::new(0.0, 0.04, 0.03),
-        Vector::<3>::x(),
-        0.021,
-        0.005,
-    )
-    .unwrap();
+    let mut sim = sloshing_simulation();
     sim.add_elevation_probe(&[0.2, 0.04], 0.012).unwrap();
     sim.add_force_probe(0, 1).unwrap();
     sim.set_motion(Motion {

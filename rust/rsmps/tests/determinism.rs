@@ -3,8 +3,8 @@
 
 mod common;
 
-use common::sloshing_tank;
-use rsmps::{Params, Simulation, Vector};
+use common::{sloshing_simulation, sloshing_tank};
+use rsmps::Vector;
 
 fn run(threads: usize) -> (Vec<Vector<3>>, Vec<f64>, u64) {
     let pool = rayon::ThreadPoolBuilder::new()
@@ -12,17 +12,7 @@ fn run(threads: usize) -> (Vec<Vector<3>>, Vec<f64>, u64) {
         .build()
         .unwrap();
     pool.install(|| {
-        let (pos, kind, lo, hi) = sloshing_tank();
-        let vel = vec![Vector::<3>::zeros(); pos.len()];
-        let params = Params::new(0.01, 5e-4, Vector::<3>::new(0.0, 0.0, -9.81));
-        let mut sim = Simulation::new(params, pos, vel, kind, lo, hi).unwrap();
-        sim.add_pressure_probe(
-            Vector::<3>::new(0.0, 0.04, 0.03),
-            Vector::<3>::x(),
-            0.021,
-            0.005,
-        )
-        .unwrap();
+        let mut sim = sloshing_simulation();
         sim.set_probe_interval(0.0).unwrap();
         for _ in 0..50 {
             sim.step().unwrap();

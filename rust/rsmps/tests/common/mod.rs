@@ -1,7 +1,7 @@
 //! Particle set-ups shared by the integration tests and the `tank_bench` example (which
 //! includes this file with `#[path]`).
 
-use rsmps::{Kind, Vector};
+use rsmps::{Kind, Params, Simulation, Vector};
 
 /// A closed 3D box of `n` lattice intervals of `l0` from `origin` (one wall layer on the box
 /// faces, two dummy layers outside), with fluid at the interior nodes where `fluid(x)` holds.
@@ -49,4 +49,22 @@ pub fn sloshing_tank() -> (Vec<Vector<3>>, Vec<Kind>, Vector<3>, Vector<3>) {
     let lo = Vector::<3>::repeat(-0.03);
     let hi = Vector::<3>::new(0.27, 0.11, 0.17);
     (pos, kind, lo, hi)
+}
+
+/// The sloshing tank at rest as a simulation (l0 = 10 mm, Δt = 0.5 ms, gravity along −z) with
+/// a pressure sensor on its x− wall.
+#[allow(dead_code)]
+pub fn sloshing_simulation() -> Simulation<3> {
+    let (pos, kind, lo, hi) = sloshing_tank();
+    let vel = vec![Vector::<3>::zeros(); pos.len()];
+    let params = Params::new(0.01, 5e-4, Vector::<3>::new(0.0, 0.0, -9.81));
+    let mut sim = Simulation::new(params, pos, vel, kind, lo, hi).unwrap();
+    sim.add_pressure_probe(
+        Vector::<3>::new(0.0, 0.04, 0.03),
+        Vector::<3>::x(),
+        0.021,
+        0.005,
+    )
+    .unwrap();
+    sim
 }
