@@ -301,10 +301,10 @@ impl<const D: usize> Simulation<D> {
         self.push_probe(Probe::Elevation(ElevationProbe::new(base, radius, top, l0)))
     }
 
-    /// Adds a force probe on the outermost wall plane along `axis` at its low (`side < 0`) or
-    /// high (`side > 0`) end.
+    /// Adds a force probe on the outermost wall plane along `axis` at its low (`side = −1`) or
+    /// high (`side = 1`) end.
     pub fn add_force_probe(&mut self, axis: usize, side: i32) -> Result<usize, Error> {
-        if axis >= D || side.abs() != 1 {
+        if axis >= D || !(side == 1 || side == -1) {
             return Err(Error::InvalidInput(format!(
                 "force probe: axis {axis} must be < {D} and side ±1, got {side}"
             )));
