@@ -173,6 +173,14 @@ def test_a_sensor_face_is_positive_and_no_larger_than_the_tank(write_case):
             load_case(write_case(text))
 
 
+@pytest.mark.parametrize("name", [".", "..", ".hidden", "-x"])
+def test_a_probe_name_begins_with_a_letter_digit_or_underscore(write_case, name):
+    """A probe is an HDF5 group of results.h5: "." and ".." name no group of their own (a probe
+    named "." crashed the writer after results.h5 was opened; issue 22 item 5)."""
+    with pytest.raises(CaseError, match=r"probes\[0\]\.name = .*begin with a letter"):
+        load_case(write_case(replace(CASE_2D, 'name = "P1"', f'name = "{name}"')))
+
+
 def test_probe_outside_the_tank_is_rejected(write_case):
     with pytest.raises(CaseError, match="not on a tank wall"):
         load_case(write_case(replace(CASE_2D, "[-0.2, 0.05]", "[-0.2, 0.5]")))

@@ -202,7 +202,12 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "max": Key("vector", "m", REQUIRED, "upper corner; faces snap to the nearest lattice node"),
     },
     "probes": {
-        "name": Key("str", "", REQUIRED, "unique name: letters, digits, '_', '-', '.'"),
+        "name": Key(
+            "str",
+            "",
+            REQUIRED,
+            "unique name: letters, digits, '_', '-', '.', beginning with a letter, a digit or '_'",
+        ),
         "kind": Key(
             "str",
             "",

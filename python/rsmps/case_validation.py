@@ -33,8 +33,9 @@ from rsmps.case_schema import (
 )
 from rsmps.errors import CaseError
 
-_NAME_RE = re.compile(r"[A-Za-z0-9_.\-]+")
-"""A probe's name: letters, digits, '_', '-' and '.'."""
+_NAME_RE = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.\-]*")
+"""A probe's name: letters, digits, '_', '-' and '.', starting with a letter, a digit or '_' (an
+HDF5 group name: "." and ".." are not)."""
 
 
 class Validator:
@@ -271,7 +272,12 @@ class Validator:
                 raise CaseError(f"{self.label}: {where}.{k} is required: {spec[k].doc}")
         name: str = self.value(f"{where}.name", spec["name"], table["name"])
         if not _NAME_RE.fullmatch(name):
-            raise self.fail(f"{where}.name", name, "use letters, digits, '_', '-' and '.' only")
+            raise self.fail(
+                f"{where}.name",
+                name,
+                "use letters, digits, '_', '-' and '.' only, and begin with a letter, a digit or "
+                "'_'",
+            )
         if any(p.name == name for p in taken):
             raise self.fail(f"{where}.name", name, "duplicate probe name")
         return kind, name
