@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from conftest import CASE_2D, CASE_3D, ROOT
 from rsmps.case import load_case
+from rsmps.run import run
 from rsmps.snapshots import (
     TOPOLOGIES,
     SnapshotWriter,
@@ -251,3 +252,12 @@ def test_sigkill_leaves_particles_and_results_readable(tmp_path):
         t = f["probes/P1/time"][()]
         assert len(t) > 0 and (np.diff(t) > 0).all() and t[-1] >= 0.02
         assert len(f["probes/P1/value"]) == len(t)
+
+
+def test_a_snapshot_interval_below_the_chunk_is_kept(tmp_path, write_case):
+    """Snapshots every 2 ms (shorter than the run's 10 ms chunks) are written every 2 ms, not
+    coarsened to the chunks (issue 22 item 15)."""
+    text = CASE_2D.replace("end = 0.5", "end = 0.01") + "\n[output]\nsnapshot_interval = 0.002\n"
+    result = run(load_case(write_case(text)), tmp_path / "run", progress=False)
+    times = snapshot_times(result.out_dir / "particles.vtkhdf")
+    np.testing.assert_allclose(times, [0.0, 0.002, 0.004, 0.006, 0.008, 0.01], atol=1e-9)

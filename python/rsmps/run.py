@@ -195,7 +195,11 @@ class _Loop:
     ) -> None:
         self.case, self.out_dir, self.sim, self.ckpt = case, out_dir, sim, ckpt
         self.end = case.time.end
-        self.n_chunks = max(1, math.ceil(self.end / CHUNK_TIME - 1e-9))
+        interval = case.output.snapshot_interval
+        self.chunk = min(CHUNK_TIME, interval) if interval > 0 else CHUNK_TIME
+        """simulated time between two chunk ends, s: a snapshot interval shorter than CHUNK_TIME
+        shortens it, so that every snapshot falls on a chunk end"""
+        self.n_chunks = max(1, math.ceil(self.end / self.chunk - 1e-9))
         self.bar = Progress(
             self.end, sys.stderr, enabled=progress, verbose=verbose, t0=float(sim.time)
         )
@@ -217,7 +221,7 @@ class _Loop:
 
     def target(self, i: int) -> float:
         """End time of chunk i = 1 .. n_chunks, s."""
-        return self.end if i == self.n_chunks else i * CHUNK_TIME
+        return self.end if i == self.n_chunks else i * self.chunk
 
     def _checkpoint_due_after(self, t: float) -> float:
         interval = self.case.output.checkpoint_interval
