@@ -64,17 +64,27 @@ pub enum GradientModel {
     /// `(p_i + p_j − p̂_i − p̂_j)`, Khayyer & Gotoh's CMPS (2008): pair-antisymmetric, each
     /// particle's pressure taken over its own least neighbour pressure.
     Cmps,
+    /// `C_i (p_j − p_i)`, the difference form with the gradient correction matrix
+    /// `C_i = (Σ W r_ij ⊗ r_ij / r²)⁻¹` (Khayyer & Gotoh 2011): exact for a linear field on any
+    /// arrangement whose neighbours span the space.
+    Corrected,
 }
 
 impl Choice for GradientModel {
     fn names(&self) -> &'static [&'static str] {
-        &["sum", "difference", "minimum", "cmps"]
+        &["sum", "difference", "minimum", "cmps", "corrected"]
     }
     fn index(&self) -> usize {
         *self as usize
     }
     fn set_index(&mut self, index: usize) {
-        *self = [Self::Sum, Self::Difference, Self::Minimum, Self::Cmps][index];
+        *self = [
+            Self::Sum,
+            Self::Difference,
+            Self::Minimum,
+            Self::Cmps,
+            Self::Corrected,
+        ][index];
     }
 }
 

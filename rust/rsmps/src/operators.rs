@@ -166,14 +166,42 @@ pub fn gradient<const D: usize>(
             *o = Vector::<D>::zeros();
             return;
         }
+        if model == GradientModel::Corrected {
+            *o = corrected_gradient(p, i, re, c, field);
+            return;
+        }
         let (pf, f, m) = gradient_sums(p.rows(), i, re, field);
         let reference = match model {
             GradientModel::Sum | GradientModel::Cmps => -field[i],
             GradientModel::Difference => field[i],
             GradientModel::Minimum => m,
+            GradientModel::Corrected => unreachable!(),
         };
         *o = (pf - f * reference) * c;
     });
+}
+
+/// `C_i Σ (p_j − p_i) r_ij W / r²` with `C_i = (Σ W r_ij ⊗ r_ij / r²)⁻¹`; where that matrix is
+/// near singular (an eigenvalue below about a twentieth of the full lattice's `n0/D`) the lattice's own `C = (D/n0) I` (`scale`).
+fn corrected_gradient<const D: usize>(
+    p: Pairs<D>,
+    i: usize,
+    re: f64,
+    scale: f64,
+    field: &[f64],
+) -> Vector<D> {
+    let mut m = nalgebra::SMatrix::<f64, D, D>::zeros();
+    let mut b = Vector::<D>::zeros();
+    let fi = field[i];
+    p.for_each_within(i, re, all, |j, d, r| {
+        let w = weight(r, re) / (r * r);
+        m += d * d.transpose() * w;
+        b += d * ((field[j] - fi) * w);
+    });
+    match m.try_inverse() {
+        Some(inv) if inv.norm() <= 20.0 * scale => inv * b,
+        _ => b * scale,
+    }
 }
 
 /// The velocity divergence of the number density's rate at fluid and wall particles (0 at
@@ -534,6 +562,7 @@ pub(crate) mod tests {
             (GradientModel::Cmps, true),
             (GradientModel::Difference, false),
             (GradientModel::Minimum, false),
+            (GradientModel::Corrected, false),
         ] {
             let field = if model == GradientModel::Cmps {
                 &excess
@@ -549,6 +578,48 @@ pub(crate) mod tests {
         }
     }
 
+    /// The corrected gradient of a linear field is exact at every particle of a jittered cloud
+    /// cut by a free surface (the half-space `x_0 ≤ 0.5 l0`, so the particles near it miss
+    /// their neighbours on one side), where the difference model is not.
+    fn corrected_gradient_exactness<const D: usize>() {
+        let l0 = 0.01;
+        let re = 2.1 * l0;
+        let (pos, _) = lattice::<D>(5, l0, re);
+        let mut u = crate::test_rng::uniform(5);
+        let pos: Vec<Vector<D>> = pos
+            .iter()
+            .filter(|x| x[0] <= 0.5 * l0)
+            .map(|x| x + Vector::<D>::from_fn(|_, _| 0.25 * l0 * (2.0 * u() - 1.0)))
+            .collect();
+        let g = Vector::<D>::from_fn(|d, _| 2.0e4 - 7.0e3 * d as f64);
+        let phi: Vec<f64> = pos.iter().map(|x| 1.0e3 + g.dot(x)).collect();
+        let kind = vec![Kind::Fluid; pos.len()];
+        let nl = neighbors_of(&pos, re);
+        let p = Pairs {
+            positions: &pos,
+            kind: &kind,
+            neighbors: &nl,
+        };
+        let n0 = LatticeConstants::full::<D>(l0, re).n0;
+        let worst = |model| {
+            let mut grad = vec![Vector::<D>::zeros(); pos.len()];
+            gradient(p, re, n0, model, &phi, &mut grad);
+            grad.iter()
+                .map(|o| (o - g).norm() / g.norm())
+                .fold(0.0, f64::max)
+        };
+        let corrected = worst(GradientModel::Corrected);
+        let difference = worst(GradientModel::Difference);
+        assert!(corrected < 1e-10, "corrected: {corrected:e}");
+        assert!(difference > 0.1, "difference: {difference:e}");
+    }
+
+    #[test]
+    fn corrected_gradient_exact_for_linear_fields_on_any_arrangement() {
+        corrected_gradient_exactness::<2>();
+        corrected_gradient_exactness::<3>();
+    }
+
     #[test]
     fn pair_symmetric_gradients_conserve_momentum() {
         momentum_of_the_gradients::<2>();
@@ -562,6 +633,7 @@ pub(crate) mod tests {
             GradientModel::Difference,
             GradientModel::Minimum,
             GradientModel::Cmps,
+            GradientModel::Corrected,
         ] {
             exactness::<2>(m);
         }
@@ -574,6 +646,7 @@ pub(crate) mod tests {
             GradientModel::Difference,
             GradientModel::Minimum,
             GradientModel::Cmps,
+            GradientModel::Corrected,
         ] {
             exactness::<3>(m);
         }
