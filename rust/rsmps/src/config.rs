@@ -397,7 +397,8 @@ pub fn table<const D: usize>() -> [Param<D>; 22] {
         row!("gradient_model", "solver", "", Name("minimum"), any, gradient_model,
              "pressure gradient: sum (p_j + p_i, seed eq. 3), difference (p_j - p_i), minimum \
               (p_j - min p, Koshizuka & Oka 1996), cmps (p_i + p_j - min p_i - min p_j, Khayyer & \
-              Gotoh 2008)"),
+              Gotoh 2008), corrected (C_i (p_j - p_i) with the gradient correction matrix, \
+              Khayyer & Gotoh 2011)"),
         row!("surface_n_low", "solver", "n0", Float(0.8), fraction, surface_n_low,
              at_most "surface_n_high", "n* <= this: surface particle"),
         row!("surface_n_high", "solver", "n0", Float(0.97), fraction, surface_n_high,
