@@ -22,7 +22,7 @@ dev: $(STAMP)
 
 ## demo: build what is needed and run the default case (2D dam break)
 demo: dev
-	$(PY) -m rsmps run $(CASE) --out $(OUT)
+	$(PY) -m rsmps run $(CASE) --out $(OUT) --overwrite
 	@echo "results: $(OUT)/results.h5 (probe histories under /probes)"
 
 ## check: the edit-test loop: lints, the core's unit tests, the Python tests under a second each

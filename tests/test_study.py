@@ -143,7 +143,7 @@ def test_no_snapshot_interval_writes_no_particles_file(tmp_path):
     path.write_text(box_2d(interval=0.0).replace("end = 0.2", "end = 0.03"), encoding="utf-8")
     (tmp_path / "out").mkdir()
     (tmp_path / "out" / "particles.vtkhdf").write_bytes(b"stale")
-    rsmps.run(path, tmp_path / "out", progress=False)
+    rsmps.run(path, tmp_path / "out", progress=False, overwrite=True)
     assert not (tmp_path / "out" / "particles.vtkhdf").exists()
 
 

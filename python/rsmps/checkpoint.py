@@ -98,33 +98,38 @@ def write_checkpoint(
     returns its path."""
     path = Path(out_dir) / FILE_NAME
     tmp = path.with_name(path.name + ".tmp")
+    tmp.unlink(missing_ok=True)  # a stale one (the run directory is locked)
     state = sim.checkpoint()
-    with h5py.File(tmp, "w") as f:
-        f.attrs["format"] = checkpoint_format()
-        f.attrs["version"] = __version__
-        f.attrs["time"] = float(sim.time)
-        f.attrs["step"] = int(sim.step_count)
-        f.create_dataset("case", data=case.to_json(), dtype=h5py.string_dtype())
-        f.attrs["motion_digest"] = motion_digest(case)
-        core = f.create_group("core")
-        for key, value in state.items():
-            core.create_dataset(key, data=value)
-        for name, attrs in (("results", results), ("snapshots", snapshots)):
-            g = f.create_group(name)
-            for key, value in attrs.items():
-                g.attrs[key] = value
-    fd = os.open(tmp, os.O_RDONLY)
+    try:
+        with h5py.File(tmp, "x", locking=False) as f:
+            f.attrs["format"] = checkpoint_format()
+            f.attrs["version"] = __version__
+            f.attrs["time"] = float(sim.time)
+            f.attrs["step"] = int(sim.step_count)
+            f.create_dataset("case", data=case.to_json(), dtype=h5py.string_dtype())
+            f.attrs["motion_digest"] = motion_digest(case)
+            core = f.create_group("core")
+            for key, value in state.items():
+                core.create_dataset(key, data=value)
+            for name, attrs in (("results", results), ("snapshots", snapshots)):
+                g = f.create_group(name)
+                for key, value in attrs.items():
+                    g.attrs[key] = value
+        _fsync(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)  # the previous checkpoint stays
+        raise
+    _fsync(path.parent)
+    return path
+
+
+def _fsync(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
     try:
         os.fsync(fd)
     finally:
         os.close(fd)
-    os.replace(tmp, path)
-    dir_fd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(dir_fd)
-    finally:
-        os.close(dir_fd)
-    return path
 
 
 def read_checkpoint(out_dir: str | Path) -> Checkpoint:

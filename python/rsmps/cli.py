@@ -2,7 +2,8 @@
 `rsmps plot RUN_DIR` (also `python -m rsmps`).
 
 Exit codes: 0 success; 2 bad input (command line or case file) or solver failure (one line
-`rsmps: error: ...` on stderr, no traceback); 130 interrupted by Ctrl-C.
+`rsmps: error: ...` on stderr, no traceback); 130 interrupted by Ctrl-C, 143 by SIGTERM, 129 by
+SIGHUP (each stops a run at the end of a step, with a checkpoint).
 
 `--set KEY=VALUE` overrides any case key by its dotted name (`time.end`, `motion.sway.amplitude`,
 `probes[0].radius`); VALUE is read as a TOML value (`0.5`, `true`, `[0.4, 0.0, 0.06]`,
@@ -14,6 +15,7 @@ from __future__ import annotations
 import argparse
 import math
 import shlex
+import signal
 import sys
 import tomllib
 import warnings
@@ -25,8 +27,9 @@ from rsmps._version import __version__
 from rsmps.case import load_case
 from rsmps.case_model import Case
 from rsmps.case_schema import BYTES_PER_PARTICLE
-from rsmps.errors import CaseError, RsmpsError, RunInterrupted
+from rsmps.errors import CaseError, RsmpsError, RunInterrupted, stop_on_signals
 from rsmps.geometry import build_tank, count_particles
+from rsmps.run_dir import dir_name
 
 
 class _Parser(argparse.ArgumentParser):
@@ -34,6 +37,13 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"rsmps: error: {message} (see `{self.prog} --help`)\n")
+
+
+def _dir(text: str) -> Path:
+    """A directory option's value; "" (which would mean the current directory) is refused."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError(f"{text!r}: an empty path; name a directory")
+    return Path(text)
 
 
 def parse_value(text: str) -> Any:
@@ -79,14 +89,19 @@ def _parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="run a case, writing results.h5 and probes.csv")
     run.add_argument("case", type=Path, metavar="CASE.toml")
     run.add_argument(
-        "--out", type=Path, metavar="DIR", help="output directory (default: runs/<case stem>)"
+        "--out", type=_dir, metavar="DIR", help="output directory (default: runs/<case stem>)"
+    )
+    run.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace an earlier run in the output directory (once this run has started)",
     )
     run.add_argument("--spacing", type=float, metavar="L0", help="override particles.spacing, m")
     run.add_argument("--end", type=float, metavar="T", help="override time.end, s")
     run.add_argument("--threads", type=int, metavar="N", help="solver threads (default: all)")
     run.add_argument(
         "--restart",
-        type=Path,
+        type=_dir,
         metavar="RUN_DIR",
         help="continue the run in RUN_DIR from its checkpoint.h5 (same case; --end may extend it)",
     )
@@ -113,7 +128,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     study.add_argument("case_dir", type=Path, metavar="CASE_DIR")
     study.add_argument(
-        "--out", type=Path, metavar="DIR", help="output folder (default: runs/study-<dirname>)"
+        "--out", type=_dir, metavar="DIR", help="output folder (default: runs/study-<dirname>)"
     )
     study.add_argument("--spacing", type=float, metavar="L0", help="override particles.spacing, m")
     study.add_argument("--end", type=float, metavar="T", help="override time.end, s")
@@ -174,7 +189,9 @@ def _run(args: argparse.Namespace) -> int:
     case = load_case(args.case, spacing=args.spacing, end=args.end, set=parse_sets(args.set))
     if args.restart is not None and args.out is not None and args.out != args.restart:
         raise CaseError(f"--out {args.out} and --restart {args.restart}: give one directory")
-    out = args.restart or args.out or Path("runs") / args.case.stem
+    if args.restart is not None and args.overwrite:
+        raise CaseError(f"--overwrite and --restart {args.restart}: give one")
+    out = args.restart or args.out or Path("runs") / dir_name(args.case.stem)
     if args.verbose:
         c = count_particles(case)
         print(
@@ -188,6 +205,7 @@ def _run(args: argparse.Namespace) -> int:
         out,
         threads=args.threads,
         restart=args.restart is not None,
+        overwrite=args.overwrite,
         progress=not args.quiet,
         verbose=args.verbose,
     )
@@ -337,11 +355,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0 if e.code is None else e.code if isinstance(e.code, int) else 2
     warnings.showwarning = _show_warning
     try:
-        return int(args.func(args))
+        with stop_on_signals():
+            return int(args.func(args))
     except RunInterrupted as e:
         _end_progress_line(args)
         line = (
-            f"rsmps: interrupted at t = {e.time:.6g} s (step {e.step}); checkpoint written to "
+            f"rsmps: {_stopped(e)} at t = {e.time:.6g} s (step {e.step}); checkpoint written to "
             f"{e.checkpoint}"
         )
         if args.command == "run":
@@ -350,12 +369,20 @@ def main(argv: Sequence[str] | None = None) -> int:
             options += "".join(f" --set {shlex.quote(item)}" for item in args.set or ())
             line += f"; continue with: rsmps run {args.case}{options} --restart {e.out_dir}"
         print(line, file=sys.stderr)
-        return 130
-    except KeyboardInterrupt:
+        return 128 + e.signum
+    except KeyboardInterrupt as e:
         _end_progress_line(args)
-        print("rsmps: interrupted", file=sys.stderr)
-        return 130
+        print(f"rsmps: {_stopped(e)}", file=sys.stderr)
+        return 128 + getattr(e, "signum", signal.SIGINT)
     except (RsmpsError, OSError) as e:
         _end_progress_line(args)
         print(f"rsmps: error: {_one_line(e, args)}", file=sys.stderr)
         return 2
+
+
+def _stopped(e: KeyboardInterrupt) -> str:
+    """ "interrupted" (Ctrl-C) or "terminated by SIGTERM" (SIGHUP)."""
+    signum = getattr(e, "signum", signal.SIGINT)
+    return (
+        "interrupted" if signum == signal.SIGINT else f"terminated by {signal.Signals(signum).name}"
+    )

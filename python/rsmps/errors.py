@@ -6,6 +6,10 @@ Messages are one line naming the file, the dotted key (``fluid.depth``) and the 
 
 from __future__ import annotations
 
+import contextlib
+import signal
+import threading
+from collections.abc import Iterator
 from pathlib import Path
 
 
@@ -25,14 +29,55 @@ class SolverError(RsmpsError, RuntimeError):
     """
 
 
-class RunInterrupted(KeyboardInterrupt):
-    """Ctrl-C stopped a run at the end of a step, after its outputs were flushed and a
-    checkpoint written: `time` (s), `step`, `checkpoint` (the file), `out_dir` (the run
-    directory to pass to ``rsmps run CASE --restart``)."""
+class Terminated(KeyboardInterrupt):
+    """SIGTERM or SIGHUP (`signum`) while rsmps runs: handled as Ctrl-C is."""
 
-    def __init__(self, time: float, step: int, checkpoint: Path, out_dir: Path) -> None:
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+"""Signals that stop a run at the end of a step (outputs flushed, checkpoint written)."""
+
+
+def _raise_terminated(signum: int, frame: object) -> None:
+    raise Terminated(signum)
+
+
+@contextlib.contextmanager
+def stop_on_signals() -> Iterator[None]:
+    """SIGTERM and SIGHUP raise `Terminated` as Ctrl-C raises KeyboardInterrupt, so that a batch
+    scheduler's stop ends a run as Ctrl-C does (in the main thread; elsewhere signals are left
+    alone)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {s: signal.signal(s, _raise_terminated) for s in STOP_SIGNALS[1:]}
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+
+
+def stop_status(e: BaseException) -> str:
+    """The /run status of a run that `e` (a KeyboardInterrupt) stopped: "terminated" (SIGTERM,
+    SIGHUP) or "interrupted" (Ctrl-C)."""
+    return "interrupted" if getattr(e, "signum", signal.SIGINT) == signal.SIGINT else "terminated"
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """Ctrl-C (or SIGTERM, SIGHUP: `signum`) stopped a run at the end of a step, after its
+    outputs were flushed and a checkpoint written: `time` (s), `step`, `checkpoint` (the file),
+    `out_dir` (the run directory to pass to ``rsmps run CASE --restart``)."""
+
+    def __init__(
+        self, time: float, step: int, checkpoint: Path, out_dir: Path, signum: int = signal.SIGINT
+    ) -> None:
         super().__init__(f"interrupted at t = {time:.6g} s (step {step})")
         self.time = time
         self.step = step
         self.checkpoint = checkpoint
         self.out_dir = out_dir
+        self.signum = signum

@@ -8,10 +8,10 @@ Layout of results.h5:
   appended as samples arrive. Group attributes: kind, units, method, and by kind position,
   normal, radius (pressure), position, radius (elevation), wall (force).
 - `/run`: attributes version, git_commit, threads, wall_time_s, steps, status ("running", then
-  "completed", "interrupted" or "failed: <message>"), restarts (the times, s, of the checkpoints
-  the run was restarted from); datasets `pcg_iterations` and `pcg_residual` with one row per
-  time step (row k: step k + 1), and `chunks/step`, `chunks/time` (s), `chunks/wall_time_s` with
-  one row per chunk of the run loop.
+  "completed", "interrupted" (Ctrl-C), "terminated" (SIGTERM, SIGHUP) or "failed: <message>"),
+  restarts (the times, s, of the checkpoints the run was restarted from); datasets
+  `pcg_iterations` and `pcg_residual` with one row per time step (row k: step k + 1), and
+  `chunks/step`, `chunks/time` (s), `chunks/wall_time_s` with one row per chunk of the run loop.
 
 Both files are flushed after every appended batch, so they stay readable after a crash, Ctrl-C or
 `kill` up to the last batch. A restart (`ResultsWriter(..., resume=position)`) reopens them and
@@ -34,7 +34,8 @@ from numpy.typing import ArrayLike
 
 from rsmps._version import __version__
 from rsmps.case_schema import probe_units
-from rsmps.errors import RsmpsError
+from rsmps.errors import RsmpsError, stop_status
+from rsmps.run_dir import no_link
 
 if TYPE_CHECKING:
     from rsmps.case_model import Case
@@ -94,6 +95,12 @@ def _append(dataset: h5py.Dataset, values: np.ndarray) -> None:
     dataset[n:] = values
 
 
+def _open_csv(path: Path, flags: int) -> IO[str]:
+    """`path` opened for writing text with `flags`, never through a symbolic link."""
+    fd = os.open(path, os.O_WRONLY | os.O_NOFOLLOW | os.O_CLOEXEC | flags, 0o644)
+    return open(fd, "w", newline="", encoding="utf-8")  # noqa: SIM115
+
+
 _RUN_STEP = (("pcg_iterations", np.int64), ("pcg_residual", np.float64))
 """Per-step datasets of /run."""
 _RUN_CHUNK = (("step", np.int64), ("time", np.float64), ("wall_time_s", np.float64))
@@ -103,8 +110,9 @@ _RUN_CHUNK = (("step", np.int64), ("time", np.float64), ("wall_time_s", np.float
 class ResultsWriter:
     """Writes `results.h5` and `probes.csv` into `out_dir`; use it as a context manager.
 
-    On leaving the `with` block the run status is written ("completed", "interrupted" on
-    KeyboardInterrupt, "failed: <message>" on any other exception) and both files are closed.
+    On leaving the `with` block the run status is written ("completed", "interrupted" or
+    "terminated" on a KeyboardInterrupt (`rsmps.errors.stop_status`), "failed: <message>" on any
+    other exception) and both files are closed.
 
     `resume`: a `position()` recorded with a checkpoint: `open()` then reopens the files of that
     run and cuts what was written after it, instead of creating them.
@@ -144,8 +152,8 @@ class ResultsWriter:
     ) -> None:
         if exc_type is None:
             status = "completed"
-        elif issubclass(exc_type, KeyboardInterrupt):
-            status = "interrupted"
+        elif isinstance(exc, KeyboardInterrupt):
+            status = stop_status(exc)
         else:
             status = f"failed: {exc}"
         self.close(status)
@@ -157,7 +165,7 @@ class ResultsWriter:
             self._reopen(self._resume)
             return
         self.out_dir.mkdir(parents=True, exist_ok=True)
-        h5 = h5py.File(self.results_path, "w")
+        h5 = h5py.File(self.results_path, "x", locking=False)
         self._h5 = h5
         case_ds = h5.create_dataset("case", data=self.case.to_json(), dtype=h5py.string_dtype())
         case_ds.attrs["file"] = str(self.case.path)
@@ -199,7 +207,7 @@ class ResultsWriter:
         chunks["wall_time_s"].attrs["units"] = "s"
         h5.flush()
 
-        self._csv_file = open(self.csv_path, "w", newline="", encoding="utf-8")  # noqa: SIM115
+        self._csv_file = _open_csv(self.csv_path, os.O_CREAT | os.O_EXCL)
         self._csv = csv.writer(self._csv_file)
         dim = self.case.dimension
         self._csv.writerow(
@@ -212,6 +220,7 @@ class ResultsWriter:
         rows = {k: int(pos[k]) for k in ("probe_rows", "step_rows", "chunk_rows", "csv_bytes")}
         where = f"{self.out_dir}: cannot restart"
         for path in (self.results_path, self.csv_path):
+            no_link(path)
             if not path.is_file():
                 raise RsmpsError(f"{where}: {path.name} is missing")
         csv_size = self.csv_path.stat().st_size
@@ -221,7 +230,7 @@ class ResultsWriter:
                 f"{rows['csv_bytes']}"
             )
         try:
-            h5 = h5py.File(self.results_path, "r+")
+            h5 = h5py.File(self.results_path, "r+", locking=False)
         except OSError as e:
             raise RsmpsError(f"{where}: results.h5 does not open ({e})") from e
         try:
@@ -254,9 +263,8 @@ class ResultsWriter:
         if self.threads is not None:
             run.attrs["threads"] = self.threads
         h5.flush()
-        with open(self.csv_path, "r+b") as fh:
-            fh.truncate(rows["csv_bytes"])
-        self._csv_file = open(self.csv_path, "a", newline="", encoding="utf-8")  # noqa: SIM115
+        self._csv_file = _open_csv(self.csv_path, os.O_APPEND)
+        self._csv_file.truncate(rows["csv_bytes"])
         self._csv = csv.writer(self._csv_file)
 
     def position(self, time: float) -> dict[str, float]:

@@ -20,6 +20,7 @@ harmonic for reference (seed Figs. 4 and 7).
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import re
@@ -32,6 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rsmps.errors import RsmpsError
+from rsmps.run_dir import replace_file
 from rsmps.snapshots import FILE_NAME as PARTICLES_FILE
 from rsmps.snapshots import Snapshot, nearest_snapshot
 
@@ -217,8 +219,10 @@ def plot_histories(run: RunData, kind: str, path: Path) -> Path | None:
 
 def _save(plt: Any, fig: Any, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    png = io.BytesIO()
+    fig.savefig(png, dpi=110, format=path.suffix.lstrip(".") or "png")
     plt.close(fig)
+    replace_file(path, png.getvalue())
     return path
 
 

@@ -13,7 +13,7 @@ import signal
 import sys
 import threading
 import time as _time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -30,11 +30,12 @@ from rsmps.checkpoint import (
     read_checkpoint,
     write_checkpoint,
 )
-from rsmps.errors import RunInterrupted
+from rsmps.errors import STOP_SIGNALS, RunInterrupted, stop_on_signals
 from rsmps.extension import extension
 from rsmps.geometry import Particles, build_tank
 from rsmps.output import ResultsWriter
 from rsmps.progress import Progress
+from rsmps.run_dir import RunDir
 from rsmps.snapshots import SnapshotWriter
 
 if TYPE_CHECKING:
@@ -67,20 +68,26 @@ def spill_params(case: Case, particles: Particles) -> dict[str, object]:
 
 
 @contextlib.contextmanager
-def _sigint_deferred(drop: bool = False) -> Iterator[None]:
-    """Hold back Ctrl-C while a batch is written, so no dataset is left half-appended; `drop`:
-    ignore it instead (while the run is already stopping on a Ctrl-C)."""
+def _signals_deferred(drop: bool = False) -> Iterator[None]:
+    """Hold back the stop signals while a batch is written, so no dataset is left
+    half-appended, and deliver the first afterwards; `drop`: ignore them instead (while the run
+    is already stopping on one)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     received: list[int] = []
-    previous = signal.signal(signal.SIGINT, lambda signum, frame: received.append(signum))
+    previous = {
+        s: signal.signal(s, lambda signum, frame: received.append(signum)) for s in STOP_SIGNALS
+    }
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
-    if received and not drop and callable(previous):
-        previous(signal.SIGINT, None)
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    if received and not drop:
+        handler = previous[received[0]]
+        if callable(handler):
+            handler(received[0], None)
 
 
 def create_simulation(
@@ -147,6 +154,7 @@ def run(
     progress: bool = True,
     snapshot_after: float = 0.0,
     restart: bool = False,
+    overwrite: bool = False,
     verbose: bool = False,
 ) -> Result:
     """Run `case` to its end time, writing results.h5 and probes.csv into `out_dir`, and
@@ -161,22 +169,37 @@ def run(
     outputs are cut back to the checkpoint and appended to: the result is bitwise that of a
     straight run.
 
+    The run locks `out_dir` for its lifetime and refuses one another run holds, and one holding
+    an earlier run unless `restart` or `overwrite` (replace it, once this run's first chunk is
+    written; rsmps.run_dir).
+
     Raises `CaseError`, `SolverError` (numerical trouble, with time, step, particle and value;
-    the last checkpoint stays), `RunInterrupted` (Ctrl-C: the run stopped at the end of a step,
-    outputs flushed, checkpoint written) or KeyboardInterrupt (before the first step); the
-    output written so far stays valid and records the status.
+    the last checkpoint stays), `RunInterrupted` (Ctrl-C, SIGTERM or SIGHUP: the run stopped at
+    the end of a step, outputs flushed, checkpoint written) or KeyboardInterrupt (before the
+    first step; `rsmps.errors.Terminated` for SIGTERM and SIGHUP); the output written so far
+    stays valid and records the status.
     """
     if not isinstance(case, Case):
         case = load_case(case)
-    out_dir = Path(out_dir)
-    ckpt: Checkpoint | None = None
-    if restart:
-        ckpt = read_checkpoint(out_dir)
-        check_case(case, ckpt)
-    sim = create_simulation(case, build_tank(case), threads=threads)
-    if ckpt is not None:
-        sim.restore(ckpt.core)
-    return _Loop(case, out_dir, sim, ckpt, progress, verbose, snapshot_after).run()
+    run_dir = RunDir(out_dir, restart=restart, overwrite=overwrite)
+    with stop_on_signals(), run_dir:
+        ckpt: Checkpoint | None = None
+        if restart:
+            ckpt = read_checkpoint(run_dir.path)
+            check_case(case, ckpt)
+        sim = create_simulation(case, build_tank(case), threads=threads)
+        if ckpt is not None:
+            sim.restore(ckpt.core)
+        loop = _Loop(case, run_dir.path, sim, ckpt, progress, verbose, snapshot_after)
+        run_dir.set_aside()
+        try:
+            return loop.run(run_dir.commit)
+        except KeyboardInterrupt:
+            run_dir.commit()  # the new run stopped with a checkpoint: it replaces the old
+            raise
+        except BaseException:
+            run_dir.roll_back()
+            raise
 
 
 class _Loop:
@@ -271,7 +294,8 @@ class _Loop:
             self.next_checkpoint = self._checkpoint_due_after(t)
         return last
 
-    def run(self) -> Result:
+    def run(self, started: Callable[[], None]) -> Result:
+        """The loop; `started()` is called once the first chunk is on disk."""
         sim, writer, snapshots = self.sim, self.writer, self.snapshots
         dt = self.case.time.step
         first = next(
@@ -286,32 +310,38 @@ class _Loop:
                 snapshots.open()
             stack.callback(snapshots.close)
             if self.ckpt is None:
-                with _sigint_deferred():
+                with _signals_deferred():
                     snapshots.maybe_write(sim)
             i = first
             try:
                 for i in range(first, self.n_chunks + 1):
                     sim.advance_to(self.target(i))
-                    with _sigint_deferred():
+                    with _signals_deferred():
                         self.finish_chunk(i)
+                    started()
                     self.bar.update(
                         sim,
                         int(sim.step_count) - self.step0,
                         _time.perf_counter() - self.start,
                         final=i == self.n_chunks,
                     )
-                with _sigint_deferred():
+                with _signals_deferred():
                     self.record()
                     self.checkpoint()
-            except KeyboardInterrupt:
-                with _sigint_deferred(drop=True):
+                started()
+            except KeyboardInterrupt as e:
+                with _signals_deferred(drop=True):
                     if i <= self.n_chunks and sim.time >= self.target(i) - 0.5 * dt:
                         self.finish_chunk(i)
                     else:
                         self.record()
                     path = self.checkpoint()
                 raise RunInterrupted(
-                    float(sim.time), int(sim.step_count), path, self.out_dir
+                    float(sim.time),
+                    int(sim.step_count),
+                    path,
+                    self.out_dir,
+                    getattr(e, "signum", signal.SIGINT),
                 ) from None
             except BaseException:
                 with contextlib.suppress(Exception):

@@ -42,6 +42,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from rsmps.errors import RsmpsError
 from rsmps.geometry import FLUID, WALL
+from rsmps.run_dir import no_link
 
 if TYPE_CHECKING:
     from rsmps.case_model import Case
@@ -113,12 +114,12 @@ class SnapshotWriter:
         self.close()
 
     def open(self) -> None:
-        """Create the file (replacing an old one); with interval 0, remove a stale one instead."""
+        """Create the file (there must be none); with interval 0, remove a stale one instead."""
         self.path.parent.mkdir(parents=True, exist_ok=True)
         if not self.enabled:
             self.path.unlink(missing_ok=True)
             return
-        h5 = h5py.File(self.path, "w")
+        h5 = h5py.File(self.path, "x", locking=False)
         self._h5 = h5
         h5.attrs["interval"] = self.interval
         h5.attrs["after"] = self.after
@@ -165,9 +166,10 @@ class SnapshotWriter:
             self.open()
             return
         count = int(position["count"])
+        no_link(self.path)
         if not self.path.is_file():
             raise RsmpsError(f"{self.path}: missing; the checkpoint recorded {count} snapshots")
-        h5 = h5py.File(self.path, "a")
+        h5 = h5py.File(self.path, "r+", locking=False)
         have = _steps(h5)
         if have < count:
             h5.close()

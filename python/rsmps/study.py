@@ -5,6 +5,7 @@
 
 - The case files (`*.toml` directly in CASE_DIR, sorted by name; `--only` keeps those whose stem
   is given) are all loaded and validated first, so a bad file stops the study before any run.
+  `<stem>` below is the file's stem made a safe directory name (`rsmps.run_dir.dir_name`).
 - Snapshots for the free-surface figures: a case whose `output.snapshot_interval` is 0 gets
   `DEFAULT_SNAPSHOT_INTERVAL` (`--snapshot-interval S` sets it for every case; 0 = none), and
   snapshots are kept for the last excitation period only (plus two intervals), where the
@@ -36,6 +37,7 @@ from rsmps.case import load_case
 from rsmps.case_model import Case
 from rsmps.checkpoint import check_case, read_checkpoint
 from rsmps.errors import CaseError, RsmpsError, SolverError
+from rsmps.run_dir import dir_name, replace_file
 from rsmps.snapshots import FILE_NAME as PARTICLES_FILE
 from rsmps.studies import ANALYSES, Analysis
 
@@ -157,6 +159,11 @@ def study(
         pyplot()
     cases: dict[str, Case] = {}
     for f in files:
+        stem = dir_name(f.stem)
+        if stem in cases:
+            raise CaseError(
+                f"{f}: its run directory {out / stem} is another case file's too; rename one"
+            )
         case = load_case(f, spacing=spacing, end=end, set=set)
         interval = snapshot_interval
         if interval is None and case.output.snapshot_interval == 0:
@@ -164,7 +171,7 @@ def study(
         if interval is not None:
             overrides = {**(set or {}), "output.snapshot_interval": interval}
             case = load_case(f, spacing=spacing, end=end, set=overrides)
-        cases[f.stem] = case
+        cases[stem] = case
 
     result = StudyResult(out_dir=out)
     for i, (stem, case) in enumerate(cases.items(), start=1):
@@ -184,6 +191,7 @@ def study(
                 progress=progress,
                 snapshot_after=snapshot_after(case),
                 restart=resume_at is not None,
+                overwrite=True,
             )
         except SolverError as e:
             _say(f"[{i}/{len(cases)}] {stem}: failed: {e}", progress)
@@ -200,7 +208,7 @@ def study(
         if any(s in done for s in analysis.cases):
             text = analysis.report(out)
             path = out / analysis.file
-            path.write_text(text + "\n", encoding="utf-8")
+            replace_file(path, (text + "\n").encode())
             _say(f"{analysis.name} in {path}:\n{text}", progress)
     if result.failed:
         names = ", ".join(f"{s} ({m})" for s, m in result.failed.items())

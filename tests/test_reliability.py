@@ -1,0 +1,259 @@
+"""The reliability catalogue: bad input and hostile conditions, each through the command line.
+Each case of `CATALOGUE` ends with exit code 2 and one line naming the key or file and the
+value, and leaves the files of an earlier run intact. Fault injection: concurrent runs into one
+directory, SIGTERM and SIGHUP, a full disk."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import h5py
+import pytest
+from conftest import CASE_2D, ROOT
+
+pytestmark = pytest.mark.heavy
+
+pytest.importorskip("rsmps._rsmps")
+
+SMALL = CASE_2D.replace("end = 0.5", "end = 0.02")
+"""40 steps: the earlier run every catalogue case must leave alone."""
+LONG = CASE_2D.replace("end = 0.5", "end = 60.0") + "\n[output]\ncheckpoint_interval = 0.05\n"
+"""A run that is still running when a test stops it."""
+FAILS_AT_STEP_1 = (
+    CASE_2D.replace("depth = 0.1", "blocks = [{ min = [-0.2, 0.0], max = [-0.1, 0.2] }]")
+    + "\n[solver]\ncourant_max = 1e-6\n"
+)
+"""A falling column whose first step passes the Courant limit."""
+
+
+def env() -> dict[str, str]:
+    e = dict(os.environ)
+    e["PYTHONPATH"] = os.pathsep.join([e.get("PYTHONPATH", ""), str(ROOT / "python")])
+    return e
+
+
+def _child_signals() -> None:
+    # A shell without job control starts children with SIGINT ignored; give the default back.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def rsmps(*args: str, cwd: Path | None = None, preexec: Callable[[], None] | None = None):
+    return subprocess.run(
+        [sys.executable, "-m", "rsmps", *args],
+        capture_output=True,
+        text=True,
+        env=env(),
+        cwd=cwd,
+        timeout=300,
+        preexec_fn=preexec,
+    )
+
+
+def start(*args: str) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", "rsmps", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env(),
+        preexec_fn=_child_signals,
+    )
+
+
+def wait_for(cond: Callable[[], bool], proc: subprocess.Popen[str], what: str) -> None:
+    """Poll `cond()` until it holds; the child must still be running."""
+    deadline = time.monotonic() + 300
+    while not cond():
+        assert proc.poll() is None, f"the run ended before {what}: {proc.communicate()}"
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.05)
+
+
+def csv_rows(path: Path) -> int:
+    return path.read_text().count("\n") if path.exists() else 0
+
+
+def digest(run_dir: Path) -> dict[str, str]:
+    """SHA-256 of every file of a run directory but its lock file (which names the last run's
+    process)."""
+    return {
+        str(p.relative_to(run_dir)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(run_dir.rglob("*"))
+        if p.is_file() and p.name != ".rsmps.lock"
+    }
+
+
+def one_error_line(r: subprocess.CompletedProcess[str]) -> str:
+    assert r.returncode == 2, (r.returncode, r.stderr)
+    assert "Traceback" not in r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("rsmps: error: "), r.stderr
+    return lines[0]
+
+
+@dataclass(frozen=True)
+class Earlier:
+    """A finished run the catalogue must not touch: its case file, directory and digest."""
+
+    case: Path
+    out: Path
+    files: dict[str, str]
+
+
+@pytest.fixture(scope="module")
+def earlier(tmp_path_factory) -> Earlier:
+    d = tmp_path_factory.mktemp("earlier")
+    case = d / "small.toml"
+    case.write_text(SMALL, encoding="utf-8")
+    r = rsmps("run", str(case), "--out", str(d / "run"), "--quiet")
+    assert r.returncode == 0, r.stderr
+    return Earlier(case, d / "run", digest(d / "run"))
+
+
+@dataclass(frozen=True)
+class Bad:
+    """One catalogue case: the command line (`{case}`, `{out}`, `{tmp}` filled in), files to
+    plant in `tmp` first, and the texts the error line must hold."""
+
+    args: tuple[str, ...]
+    needles: tuple[str, ...]
+    plant: Callable[[Path], None] | None = None
+
+
+def _plant_link(name: str) -> Callable[[Path], None]:
+    def plant(tmp: Path) -> None:
+        (tmp / "fresh").mkdir()
+        (tmp / "target").write_text("precious\n", encoding="utf-8")
+        (tmp / "fresh" / name).symlink_to(tmp / "target")
+
+    return plant
+
+
+CATALOGUE = {
+    # The run directory (issue 22 items 1, 3, 11)
+    "out-empty": Bad(("run", "{case}", "--out", ""), ("--out", "empty path")),
+    "study-out-empty": Bad(("study", "{tmp}", "--out", ""), ("--out", "empty path")),
+    "restart-empty": Bad(("run", "{case}", "--restart", ""), ("--restart", "empty path")),
+    "out-holds-a-run": Bad(("run", "{case}", "--out", "{out}"), ("{out}", "holds an earlier run")),
+    "restart-and-overwrite": Bad(
+        ("run", "{case}", "--restart", "{out}", "--overwrite"), ("--overwrite", "{out}")
+    ),
+    "out-is-a-file": Bad(("run", "{case}", "--out", "{case}"), ("{case}", "not a directory")),
+    "link-results": Bad(
+        ("run", "{case}", "--out", "{tmp}/fresh"),
+        ("{tmp}/fresh/results.h5", "symbolic link"),
+        _plant_link("results.h5"),
+    ),
+    "link-csv": Bad(
+        ("run", "{case}", "--out", "{tmp}/fresh"),
+        ("{tmp}/fresh/probes.csv", "symbolic link"),
+        _plant_link("probes.csv"),
+    ),
+    "link-checkpoint-tmp": Bad(
+        ("run", "{case}", "--out", "{tmp}/fresh"),
+        ("{tmp}/fresh/checkpoint.h5.tmp", "symbolic link"),
+        _plant_link("checkpoint.h5.tmp"),
+    ),
+}
+
+
+@pytest.mark.parametrize("name", list(CATALOGUE))
+def test_catalogue_one_line_exit_2_earlier_run_intact(name, earlier, tmp_path):
+    bad = CATALOGUE[name]
+    if bad.plant is not None:
+        bad.plant(tmp_path)
+    fill = {"case": str(earlier.case), "out": str(earlier.out), "tmp": str(tmp_path)}
+    line = one_error_line(rsmps(*(a.format(**fill) for a in bad.args), cwd=tmp_path))
+    for needle in bad.needles:
+        assert needle.format(**fill) in line, line
+    assert digest(earlier.out) == earlier.files
+    if (tmp_path / "target").exists():
+        assert (tmp_path / "target").read_text(encoding="utf-8") == "precious\n"
+        assert sorted(p.name for p in (tmp_path / "fresh").iterdir() if p.name[0] != ".") == [
+            next(p.name for p in (tmp_path / "fresh").iterdir() if p.is_symlink())
+        ], "nothing but the planted link"
+
+
+def test_a_case_stem_of_dots_runs_under_runs(tmp_path):
+    case = tmp_path / "cases" / "...toml"
+    case.parent.mkdir()
+    case.write_text(SMALL, encoding="utf-8")
+    r = rsmps("run", str(case), "--quiet", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "runs" / "case" / "results.h5").is_file()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cases", "runs"]
+
+
+def test_overwrite_keeps_the_earlier_run_when_the_new_one_fails_and_replaces_it_when_it_runs(
+    earlier, tmp_path
+):
+    out = tmp_path / "run"
+    r = rsmps("run", str(earlier.case), "--out", str(out), "--quiet")
+    assert r.returncode == 0, r.stderr
+    before = digest(out)
+    bad = tmp_path / "falls.toml"
+    bad.write_text(FAILS_AT_STEP_1, encoding="utf-8")
+    line = one_error_line(rsmps("run", str(bad), "--out", str(out), "--overwrite", "--quiet"))
+    assert "courant_max" in line
+    assert digest(out) == before, "the failed run put the earlier one back"
+    assert sorted(p.name for p in out.iterdir() if p.name.startswith(".")) == [".rsmps.lock"]
+    longer = rsmps("run", str(earlier.case), "--out", str(out), "--overwrite", "--end", "0.03")
+    assert longer.returncode == 0, longer.stderr
+    with h5py.File(out / "results.h5", "r") as f:
+        assert f["run"].attrs["status"] == "completed" and f["run"].attrs["steps"] == 60
+    assert not (out / ".rsmps-previous").exists()
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM, signal.SIGHUP], ids=["SIGTERM", "SIGHUP"])
+def test_a_second_run_is_refused_and_a_stop_signal_checkpoints(signum, tmp_path):
+    case = tmp_path / "long.toml"
+    case.write_text(LONG, encoding="utf-8")
+    out = tmp_path / "run"
+    first = start("run", str(case), "--out", str(out))
+    wait_for(lambda: (out / "checkpoint.h5").exists(), first, "the first checkpoint")
+    before = csv_rows(out / "probes.csv")
+    line = one_error_line(rsmps("run", str(case), "--out", str(out), "--overwrite"))
+    assert f"{out}: another rsmps run is writing into this directory (process {first.pid})" in line
+    wait_for(lambda: csv_rows(out / "probes.csv") > before, first, "more rows after the refusal")
+    first.send_signal(signum)
+    _, err = first.communicate(timeout=300)
+    assert first.returncode == 128 + signum, err
+    assert "Traceback" not in err
+    last = err.strip().splitlines()[-1]
+    name = signal.Signals(signum).name
+    assert last.startswith(f"rsmps: terminated by {name} at t = "), last
+    assert f"checkpoint written to {out / 'checkpoint.h5'}" in last and "--restart" in last
+    from rsmps.checkpoint import read_checkpoint
+
+    ckpt = read_checkpoint(out)
+    with h5py.File(out / "results.h5", "r") as f:
+        assert f["run"].attrs["status"] == "terminated"
+        assert len(f["run/pcg_iterations"]) == f["run"].attrs["steps"] == ckpt.step > 0
+        assert f["probes/P1/time"][-1] == pytest.approx(ckpt.time)
+    assert not (out / "checkpoint.h5.tmp").exists()
+
+
+def test_ctrl_c_while_the_command_line_loads_is_one_line(monkeypatch, capsys):
+    import rsmps.__main__ as entry
+
+    class Loading:
+        def __getattr__(self, name: str) -> None:
+            raise KeyboardInterrupt
+
+    monkeypatch.setitem(sys.modules, "rsmps.cli", Loading())
+    assert entry.main() == 130
+    assert capsys.readouterr().err == "rsmps: interrupted\n"
+
+
+def test_importing_rsmps_loads_neither_numpy_nor_h5py():
+    code = "import sys, rsmps; print(sorted({'numpy', 'h5py'} & set(sys.modules)))"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env())
+    assert r.returncode == 0 and r.stdout.strip() == "[]", r.stderr
