@@ -91,6 +91,19 @@ def digest(run_dir: Path) -> dict[str, str]:
     }
 
 
+def read_live(path: Path) -> list[float]:
+    """/probes/P1/time of a results.h5 a run is writing, by another process (this one); a
+    read that meets the writer's flush half-way fails, and is tried again."""
+    for attempt in range(5):
+        try:
+            with h5py.File(path, "r") as f:
+                return list(f["probes/P1/time"][()])
+        except OSError:
+            if attempt == 4:
+                raise
+    return []
+
+
 def one_error_line(r: subprocess.CompletedProcess[str]) -> str:
     assert r.returncode == 2, (r.returncode, r.stderr)
     assert "Traceback" not in r.stderr
@@ -223,6 +236,7 @@ def test_a_second_run_is_refused_and_a_stop_signal_checkpoints(signum, tmp_path)
     line = one_error_line(rsmps("run", str(case), "--out", str(out), "--overwrite"))
     assert f"{out}: another rsmps run is writing into this directory (process {first.pid})" in line
     wait_for(lambda: csv_rows(out / "probes.csv") > before, first, "more rows after the refusal")
+    assert len(read_live(out / "results.h5")) >= before - 1, "results.h5 opens while it is written"
     first.send_signal(signum)
     _, err = first.communicate(timeout=300)
     assert first.returncode == 128 + signum, err
@@ -257,3 +271,48 @@ def test_importing_rsmps_loads_neither_numpy_nor_h5py():
     code = "import sys, rsmps; print(sorted({'numpy', 'h5py'} & set(sys.modules)))"
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env())
     assert r.returncode == 0 and r.stdout.strip() == "[]", r.stderr
+
+
+def file_size_limit(limit: int) -> Callable[[], None]:
+    """A child's pre-exec: files at most `limit` bytes (a full disk), SIGXFSZ ignored so that a
+    write past it fails with EFBIG."""
+    import resource
+
+    def pre() -> None:
+        _child_signals()
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    return pre
+
+
+def test_a_nearly_full_disk_stops_with_a_checkpoint_and_the_run_continues(tmp_path):
+    case = tmp_path / "long.toml"
+    case.write_text(LONG, encoding="utf-8")
+    out = tmp_path / "run"
+    r = rsmps("run", str(case), "--out", str(out), "--quiet", preexec=file_size_limit(10**6))
+    line = one_error_line(r)
+    assert f"{out}: " in line and "MiB left for the output" in line and "--restart" in line
+    from rsmps.checkpoint import read_checkpoint
+
+    ckpt = read_checkpoint(out)
+    with h5py.File(out / "results.h5", "r") as f:
+        assert f["run"].attrs["status"].startswith("failed: ")
+        assert f["probes/P1/time"][-1] == pytest.approx(ckpt.time)
+    assert not (out / "checkpoint.h5.tmp").exists()
+    again = rsmps("run", str(case), "--restart", str(out), "--end", "0.04", "--quiet")
+    assert again.returncode == 0, again.stderr
+    with h5py.File(out / "results.h5", "r") as f:
+        assert f["run"].attrs["status"] == "completed" and f["run"].attrs["steps"] == 80
+
+
+def test_a_failed_write_is_one_line_without_a_crash(tmp_path):
+    case = tmp_path / "long.toml"
+    case.write_text(LONG, encoding="utf-8")
+    out = tmp_path / "run"
+    r = rsmps("run", str(case), "--out", str(out), "--quiet", preexec=file_size_limit(20000))
+    line = one_error_line(r)
+    assert f"{out}: writing the output failed at t = " in line and "(File too large)" in line
+    rows = (out / "probes.csv").read_text(encoding="utf-8").splitlines()
+    assert rows[0].startswith("time [s],P1 [Pa]") and all(len(x.split(",")) == 2 for x in rows)
+    assert not (out / "checkpoint.h5.tmp").exists()

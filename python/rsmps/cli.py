@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import shlex
 import signal
 import sys
@@ -27,7 +28,7 @@ from rsmps._version import __version__
 from rsmps.case import load_case
 from rsmps.case_model import Case
 from rsmps.case_schema import BYTES_PER_PARTICLE
-from rsmps.errors import CaseError, RsmpsError, RunInterrupted, stop_on_signals
+from rsmps.errors import CaseError, OutputError, RsmpsError, RunInterrupted, stop_on_signals
 from rsmps.geometry import build_tank, count_particles
 from rsmps.run_dir import dir_name
 
@@ -377,6 +378,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (RsmpsError, OSError) as e:
         _end_progress_line(args)
         print(f"rsmps: error: {_one_line(e, args)}", file=sys.stderr)
+        if isinstance(e, OutputError) and e.broken:
+            # HDF5 still holds the file a write failed in and would try to write it again at
+            # exit (and crash): end here, the line said what is kept.
+            sys.stderr.flush()
+            os._exit(2)
         return 2
 
 

@@ -29,6 +29,15 @@ class SolverError(RsmpsError, RuntimeError):
     """
 
 
+class OutputError(RsmpsError):
+    """Writing the run's output failed (disk full, I/O error; `broken`) or would fail (too
+    little room left on the disk or under the file-size limit): the run stopped."""
+
+    def __init__(self, message: str, *, broken: bool = False) -> None:
+        super().__init__(message)
+        self.broken = broken
+
+
 class Terminated(KeyboardInterrupt):
     """SIGTERM or SIGHUP (`signum`) while rsmps runs: handled as Ctrl-C is."""
 

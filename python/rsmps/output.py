@@ -14,12 +14,16 @@ Layout of results.h5:
   `chunks/step`, `chunks/time` (s), `chunks/wall_time_s` with one row per chunk of the run loop.
 
 Both files are flushed after every appended batch, so they stay readable after a crash, Ctrl-C or
-`kill` up to the last batch. A restart (`ResultsWriter(..., resume=position)`) reopens them and
-cuts everything written after the checkpoint's `position()`.
+`kill` up to the last batch. results.h5 is written without HDF5's file lock (the run directory's
+lock, rsmps.run_dir, keeps other runs out), so another process may read it while the run writes
+it; a read that meets a flush half-way fails, and the next one succeeds. A restart
+(`ResultsWriter(..., resume=position)`) reopens them and cuts everything written after the
+checkpoint's `position()`.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import os
 import subprocess
@@ -64,6 +68,8 @@ METHODS = {"pressure": PRESSURE_METHOD, "elevation": ELEVATION_METHOD, "force": 
 """The method text stored with each probe, by kind (definitions of docs/core-api.md)."""
 
 _CHUNK_ROWS = 4096
+ABANDONED: list[h5py.File] = []
+"""HDF5 files a write failed in, held open until the process ends (`ResultsWriter.abandon`)."""
 
 
 def git_commit(source: Path | None = None) -> str:
@@ -156,7 +162,11 @@ class ResultsWriter:
             status = stop_status(exc)
         else:
             status = f"failed: {exc}"
-        self.close(status)
+        if exc is None:
+            self.close(status)
+            return
+        with contextlib.suppress(Exception):  # the run's own error is the one to report
+            self.close(status)
 
     def open(self) -> None:
         """Create both files, write the case and the probe metadata, set status "running" (or
@@ -350,15 +360,28 @@ class ResultsWriter:
         if self._csv_file is not None:
             self._csv_file.flush()
 
+    def abandon(self) -> None:
+        """After a failed write: let go of results.h5 without closing it (closing would write
+        to it again; `ABANDONED` keeps it from being collected) and close probes.csv."""
+        if self._h5 is not None:
+            ABANDONED.append(self._h5)
+            self._h5 = None
+        self.close("")
+
     def close(self, status: str) -> None:
         """Write the final `status` and close both files (safe to call twice)."""
-        if self._h5 is not None:
-            run = self._h5["run"]
-            run.attrs["status"] = status
-            run.attrs["steps"] = self.steps
-            run.attrs["wall_time_s"] = self.wall_time_s
-            self._h5.close()
-            self._h5 = None
-        if self._csv_file is not None:
-            self._csv_file.close()
-            self._csv_file = None
+        h5, self._h5 = self._h5, None
+        csv_file, self._csv_file = self._csv_file, None
+        try:
+            if h5 is not None:
+                run = h5["run"]
+                run.attrs["status"] = status
+                run.attrs["steps"] = self.steps
+                run.attrs["wall_time_s"] = self.wall_time_s
+        finally:
+            try:
+                if h5 is not None:
+                    h5.close()
+            finally:
+                if csv_file is not None:
+                    csv_file.close()

@@ -8,11 +8,13 @@ different counts. Results do not depend on the thread count (the core is determi
 from __future__ import annotations
 
 import contextlib
+import io
 import math
 import signal
 import sys
 import threading
 import time as _time
+import traceback
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,12 +32,12 @@ from rsmps.checkpoint import (
     read_checkpoint,
     write_checkpoint,
 )
-from rsmps.errors import STOP_SIGNALS, RunInterrupted, stop_on_signals
+from rsmps.errors import STOP_SIGNALS, OutputError, RsmpsError, RunInterrupted, stop_on_signals
 from rsmps.extension import extension
 from rsmps.geometry import Particles, build_tank
 from rsmps.output import ResultsWriter
 from rsmps.progress import Progress
-from rsmps.run_dir import RunDir
+from rsmps.run_dir import RunDir, room, write_failure
 from rsmps.snapshots import SnapshotWriter
 
 if TYPE_CHECKING:
@@ -241,6 +243,15 @@ class _Loop:
         self.spilled = int(sim.spilled)
         """fluid particles spilled over the walls so far (noted as the count grows)"""
         self.next_checkpoint = self._checkpoint_due_after(self.t0)
+        self.flushed = self.t0
+        """s: simulated time up to which the files are written and flushed"""
+        self.checkpointed: float | None = self.t0 if ckpt is not None else None
+        """s: time of the last checkpoint written, if any"""
+        self.broken = False
+        """whether a write failed (nothing more is written then)"""
+        self.sizes = self._sizes()
+        self.growth = 0
+        """bytes: the most the output files grew in one chunk"""
 
     def target(self, i: int) -> float:
         """End time of chunk i = 1 .. n_chunks, s."""
@@ -256,9 +267,62 @@ class _Loop:
         """s of wall time since the run first started (restarts add up)."""
         return self.wall0 + _time.perf_counter() - self.start
 
+    def _sizes(self) -> list[int]:
+        paths = (self.writer.results_path, self.writer.csv_path, self.snapshots.path)
+        return [p.stat().st_size if p.exists() else 0 for p in paths]
+
+    def short_of_room(self) -> str | None:
+        """Why the next chunk's writes and a checkpoint might not fit (twice the most the
+        files grew in one chunk, twice the checkpoint's size, 64 KiB), or None when they fit."""
+        sizes = self._sizes()
+        self.growth = max(self.growth, sum(sizes) - sum(self.sizes))
+        self.sizes = sizes
+        ckpt = self.out_dir / "checkpoint.h5"
+        ckpt_size = ckpt.stat().st_size if ckpt.exists() else 64 * len(self.sim.kind)
+        need = 2 * self.growth + 2 * ckpt_size + 64 * 1024
+        left = room(self.out_dir, max(sizes))
+        if left >= need:
+            return None
+        return (
+            f"{self.out_dir}: {max(left, 0) / 1024**2:.3g} MiB left for the output (free disk "
+            f"space, ulimit -f), the run needs about {need / 1024**2:.3g} MiB more"
+        )
+
+    @contextlib.contextmanager
+    def _writing(self) -> Iterator[None]:
+        """A failed write (disk full, I/O error) as one `OutputError` naming what is kept; what
+        h5py prints while its handles of the failed file fail to close is dropped."""
+        stderr, sys.stderr = sys.stderr, io.StringIO()
+        try:
+            yield
+        except RsmpsError:
+            raise
+        except (OSError, RuntimeError) as e:
+            self.broken = True
+            traceback.clear_frames(e.__traceback__)
+            self.writer.abandon()
+            self.snapshots.abandon()
+            kept = f"probes.csv holds the run up to t = {self.flushed:.6g} s"
+            if self.checkpointed is not None:
+                kept += f", checkpoint.h5 its state at t = {self.checkpointed:.6g} s"
+            kept += " (results.h5 may not open)"
+            raise OutputError(
+                f"{self.out_dir}: writing the output failed at t = {float(self.sim.time):.6g} s "
+                f"({write_failure(e)}); {kept}",
+                broken=True,
+            ) from None
+        else:
+            stderr.write(sys.stderr.getvalue())
+        finally:
+            sys.stderr = stderr
+
     def record(self) -> int:
         """Drain probe samples and step records into the files, flush; returns the PCG
         iterations of the last step."""
+        with self._writing():
+            return self._record()
+
+    def _record(self) -> int:
         sim, writer = self.sim, self.writer
         writer.append_probes(*sim.take_probe_samples())
         writer.append_steps(*sim.take_step_log())
@@ -275,19 +339,37 @@ class _Loop:
             self.spilled = spilled
         writer.set_progress(steps, wall, spilled)
         writer.flush()
+        self.flushed = float(sim.time)
         return int(sim.last_step_stats()["pcg_iterations"]) if steps > 0 else 0
 
     def checkpoint(self) -> Path:
         t = float(self.sim.time)
-        return write_checkpoint(
-            self.out_dir, self.sim, self.case, self.writer.position(t), self.snapshots.position()
-        )
+        with self._writing():
+            path = write_checkpoint(
+                self.out_dir,
+                self.sim,
+                self.case,
+                self.writer.position(t),
+                self.snapshots.position(),
+            )
+        self.checkpointed = t
+        return path
 
     def finish_chunk(self, i: int) -> int:
-        """The work at the end of chunk i (safe to repeat): drain, snapshot, checkpoint."""
+        """The work at the end of chunk i (safe to repeat): drain, snapshot, checkpoint; when
+        the disk is nearly full, a checkpoint and `OutputError` instead of the snapshot."""
+        short = self.short_of_room()
         last = self.record()
         t = float(self.sim.time)
-        if self.snapshots.maybe_write(self.sim):
+        if short is not None:
+            self.checkpoint()
+            raise OutputError(
+                f"{short}; stopped at t = {t:.6g} s with a checkpoint: make room and continue "
+                "with --restart"
+            )
+        with self._writing():
+            wrote = self.snapshots.maybe_write(self.sim)
+        if wrote:
             self.bar.note(f"snapshot {self.snapshots.count} at t = {t:.4g} s")
         if i < self.n_chunks and t >= self.next_checkpoint - 1e-9:
             self.checkpoint()
@@ -344,8 +426,9 @@ class _Loop:
                     getattr(e, "signum", signal.SIGINT),
                 ) from None
             except BaseException:
-                with contextlib.suppress(Exception):
-                    self.record()
+                if not self.broken:
+                    with contextlib.suppress(Exception):
+                        self.record()
                 raise
         return Result(
             out_dir=self.out_dir,

@@ -11,14 +11,18 @@ replaced only when asked for.
   (`commit()`); a run that fails before that puts them back (`roll_back()`).
 - No output is written through a symbolic link: one standing at an output's name is refused.
 - `dir_name(stem)`: the default directory name of a case file's stem, kept inside its parent.
+- `room()`: what the run may still write (free disk space, `ulimit -f`); the run loop stops
+  with a checkpoint before it runs out, and `write_failure()` names why a write failed.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import fcntl
 import os
 import re
+import resource
 import shutil
 from pathlib import Path
 
@@ -61,6 +65,32 @@ def replace_file(path: Path, data: bytes) -> None:
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+
+
+def room(path: Path, largest: int) -> int:
+    """Bytes the run may still write into the directory `path`: the free space of its file
+    system, and under a file-size limit (`ulimit -f`) what the largest output, `largest` bytes,
+    may still grow."""
+    st = os.statvfs(path)
+    free = st.f_bavail * st.f_frsize
+    limit = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
+    if limit != resource.RLIM_INFINITY:
+        free = min(free, limit - largest)
+    return free
+
+
+_ERRNO = re.compile(r"errno = (\d+)")
+
+
+def write_failure(e: BaseException) -> str:
+    """The reason of a failed write as a few words: the system's text for its errno (h5py
+    reports one inside a long message), else the message's first line."""
+    code = e.errno if isinstance(e, OSError) and e.errno else None
+    if code is None and (m := _ERRNO.search(str(e))):
+        code = int(m[1])
+    if code is not None and code in errno.errorcode:
+        return os.strerror(code)
+    return str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
 
 
 class RunDir:

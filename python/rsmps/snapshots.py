@@ -42,6 +42,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from rsmps.errors import RsmpsError
 from rsmps.geometry import FLUID, WALL
+from rsmps.output import ABANDONED
 from rsmps.run_dir import no_link
 
 if TYPE_CHECKING:
@@ -263,10 +264,16 @@ class SnapshotWriter:
         self._h5.flush()
         self._next_due = (math.floor(t / self.interval + _EPS) + 1) * self.interval
 
-    def close(self) -> None:
+    def abandon(self) -> None:
+        """After a failed write: let go of the file without closing it (output.ABANDONED)."""
         if self._h5 is not None:
-            self._h5.close()
+            ABANDONED.append(self._h5)
             self._h5 = None
+
+    def close(self) -> None:
+        h5, self._h5 = self._h5, None
+        if h5 is not None:
+            h5.close()
 
 
 class Snapshot:
