@@ -8,18 +8,22 @@ Layout of results.h5:
   appended as samples arrive. Group attributes: kind, units, method, and by kind position,
   normal, radius (pressure), position, radius (elevation), wall (force).
 - `/run`: attributes version, git_commit, threads, wall_time_s, steps, status ("running", then
-  "completed", "interrupted" or "failed: <message>"), restarts (the times, s, of the checkpoints
-  the run was restarted from); datasets `pcg_iterations` and `pcg_residual` with one row per
-  time step (row k: step k + 1), and `chunks/step`, `chunks/time` (s), `chunks/wall_time_s` with
-  one row per chunk of the run loop.
+  "completed", "interrupted" (Ctrl-C), "terminated" (SIGTERM, SIGHUP) or "failed: <message>"),
+  restarts (the times, s, of the checkpoints the run was restarted from); datasets
+  `pcg_iterations` and `pcg_residual` with one row per time step (row k: step k + 1), and
+  `chunks/step`, `chunks/time` (s), `chunks/wall_time_s` with one row per chunk of the run loop.
 
 Both files are flushed after every appended batch, so they stay readable after a crash, Ctrl-C or
-`kill` up to the last batch. A restart (`ResultsWriter(..., resume=position)`) reopens them and
-cuts everything written after the checkpoint's `position()`.
+`kill` up to the last batch. results.h5 is written without HDF5's file lock (the run directory's
+lock, rsmps.run_dir, keeps other runs out), so another process may read it while the run writes
+it; a read that meets a flush half-way fails, and the next one succeeds. A restart
+(`ResultsWriter(..., resume=position)`) reopens them and cuts everything written after the
+checkpoint's `position()`.
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import os
 import subprocess
@@ -34,7 +38,8 @@ from numpy.typing import ArrayLike
 
 from rsmps._version import __version__
 from rsmps.case_schema import probe_units
-from rsmps.errors import RsmpsError
+from rsmps.errors import RsmpsError, stop_status
+from rsmps.run_dir import no_link
 
 if TYPE_CHECKING:
     from rsmps.case_model import Case
@@ -63,6 +68,8 @@ METHODS = {"pressure": PRESSURE_METHOD, "elevation": ELEVATION_METHOD, "force": 
 """The method text stored with each probe, by kind (definitions of docs/core-api.md)."""
 
 _CHUNK_ROWS = 4096
+ABANDONED: list[h5py.File] = []
+"""HDF5 files a write failed in, held open until the process ends (`ResultsWriter.abandon`)."""
 
 
 def git_commit(source: Path | None = None) -> str:
@@ -94,6 +101,12 @@ def _append(dataset: h5py.Dataset, values: np.ndarray) -> None:
     dataset[n:] = values
 
 
+def _open_csv(path: Path, flags: int) -> IO[str]:
+    """`path` opened for writing text with `flags`, never through a symbolic link."""
+    fd = os.open(path, os.O_WRONLY | os.O_NOFOLLOW | os.O_CLOEXEC | flags, 0o644)
+    return open(fd, "w", newline="", encoding="utf-8")  # noqa: SIM115
+
+
 _RUN_STEP = (("pcg_iterations", np.int64), ("pcg_residual", np.float64))
 """Per-step datasets of /run."""
 _RUN_CHUNK = (("step", np.int64), ("time", np.float64), ("wall_time_s", np.float64))
@@ -103,8 +116,9 @@ _RUN_CHUNK = (("step", np.int64), ("time", np.float64), ("wall_time_s", np.float
 class ResultsWriter:
     """Writes `results.h5` and `probes.csv` into `out_dir`; use it as a context manager.
 
-    On leaving the `with` block the run status is written ("completed", "interrupted" on
-    KeyboardInterrupt, "failed: <message>" on any other exception) and both files are closed.
+    On leaving the `with` block the run status is written ("completed", "interrupted" or
+    "terminated" on a KeyboardInterrupt (`rsmps.errors.stop_status`), "failed: <message>" on any
+    other exception) and both files are closed.
 
     `resume`: a `position()` recorded with a checkpoint: `open()` then reopens the files of that
     run and cuts what was written after it, instead of creating them.
@@ -144,11 +158,15 @@ class ResultsWriter:
     ) -> None:
         if exc_type is None:
             status = "completed"
-        elif issubclass(exc_type, KeyboardInterrupt):
-            status = "interrupted"
+        elif isinstance(exc, KeyboardInterrupt):
+            status = stop_status(exc)
         else:
             status = f"failed: {exc}"
-        self.close(status)
+        if exc is None:
+            self.close(status)
+            return
+        with contextlib.suppress(Exception):  # the run's own error is the one to report
+            self.close(status)
 
     def open(self) -> None:
         """Create both files, write the case and the probe metadata, set status "running" (or
@@ -157,7 +175,7 @@ class ResultsWriter:
             self._reopen(self._resume)
             return
         self.out_dir.mkdir(parents=True, exist_ok=True)
-        h5 = h5py.File(self.results_path, "w")
+        h5 = h5py.File(self.results_path, "x", locking=False)
         self._h5 = h5
         case_ds = h5.create_dataset("case", data=self.case.to_json(), dtype=h5py.string_dtype())
         case_ds.attrs["file"] = str(self.case.path)
@@ -199,7 +217,7 @@ class ResultsWriter:
         chunks["wall_time_s"].attrs["units"] = "s"
         h5.flush()
 
-        self._csv_file = open(self.csv_path, "w", newline="", encoding="utf-8")  # noqa: SIM115
+        self._csv_file = _open_csv(self.csv_path, os.O_CREAT | os.O_EXCL)
         self._csv = csv.writer(self._csv_file)
         dim = self.case.dimension
         self._csv.writerow(
@@ -212,6 +230,7 @@ class ResultsWriter:
         rows = {k: int(pos[k]) for k in ("probe_rows", "step_rows", "chunk_rows", "csv_bytes")}
         where = f"{self.out_dir}: cannot restart"
         for path in (self.results_path, self.csv_path):
+            no_link(path)
             if not path.is_file():
                 raise RsmpsError(f"{where}: {path.name} is missing")
         csv_size = self.csv_path.stat().st_size
@@ -221,7 +240,7 @@ class ResultsWriter:
                 f"{rows['csv_bytes']}"
             )
         try:
-            h5 = h5py.File(self.results_path, "r+")
+            h5 = h5py.File(self.results_path, "r+", locking=False)
         except OSError as e:
             raise RsmpsError(f"{where}: results.h5 does not open ({e})") from e
         try:
@@ -254,9 +273,8 @@ class ResultsWriter:
         if self.threads is not None:
             run.attrs["threads"] = self.threads
         h5.flush()
-        with open(self.csv_path, "r+b") as fh:
-            fh.truncate(rows["csv_bytes"])
-        self._csv_file = open(self.csv_path, "a", newline="", encoding="utf-8")  # noqa: SIM115
+        self._csv_file = _open_csv(self.csv_path, os.O_APPEND)
+        self._csv_file.truncate(rows["csv_bytes"])
         self._csv = csv.writer(self._csv_file)
 
     def position(self, time: float) -> dict[str, float]:
@@ -342,15 +360,28 @@ class ResultsWriter:
         if self._csv_file is not None:
             self._csv_file.flush()
 
+    def abandon(self) -> None:
+        """After a failed write: let go of results.h5 without closing it (closing would write
+        to it again; `ABANDONED` keeps it from being collected) and close probes.csv."""
+        if self._h5 is not None:
+            ABANDONED.append(self._h5)
+            self._h5 = None
+        self.close("")
+
     def close(self, status: str) -> None:
         """Write the final `status` and close both files (safe to call twice)."""
-        if self._h5 is not None:
-            run = self._h5["run"]
-            run.attrs["status"] = status
-            run.attrs["steps"] = self.steps
-            run.attrs["wall_time_s"] = self.wall_time_s
-            self._h5.close()
-            self._h5 = None
-        if self._csv_file is not None:
-            self._csv_file.close()
-            self._csv_file = None
+        h5, self._h5 = self._h5, None
+        csv_file, self._csv_file = self._csv_file, None
+        try:
+            if h5 is not None:
+                run = h5["run"]
+                run.attrs["status"] = status
+                run.attrs["steps"] = self.steps
+                run.attrs["wall_time_s"] = self.wall_time_s
+        finally:
+            try:
+                if h5 is not None:
+                    h5.close()
+            finally:
+                if csv_file is not None:
+                    csv_file.close()

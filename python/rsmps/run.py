@@ -8,12 +8,14 @@ different counts. Results do not depend on the thread count (the core is determi
 from __future__ import annotations
 
 import contextlib
+import io
 import math
 import signal
 import sys
 import threading
 import time as _time
-from collections.abc import Iterator
+import traceback
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -30,11 +32,12 @@ from rsmps.checkpoint import (
     read_checkpoint,
     write_checkpoint,
 )
-from rsmps.errors import RunInterrupted
+from rsmps.errors import STOP_SIGNALS, OutputError, RsmpsError, RunInterrupted, stop_on_signals
 from rsmps.extension import extension
 from rsmps.geometry import Particles, build_tank
 from rsmps.output import ResultsWriter
 from rsmps.progress import Progress
+from rsmps.run_dir import RunDir, room, write_failure
 from rsmps.snapshots import SnapshotWriter
 
 if TYPE_CHECKING:
@@ -67,20 +70,26 @@ def spill_params(case: Case, particles: Particles) -> dict[str, object]:
 
 
 @contextlib.contextmanager
-def _sigint_deferred(drop: bool = False) -> Iterator[None]:
-    """Hold back Ctrl-C while a batch is written, so no dataset is left half-appended; `drop`:
-    ignore it instead (while the run is already stopping on a Ctrl-C)."""
+def _signals_deferred(drop: bool = False) -> Iterator[None]:
+    """Hold back the stop signals while a batch is written, so no dataset is left
+    half-appended, and deliver the first afterwards; `drop`: ignore them instead (while the run
+    is already stopping on one)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     received: list[int] = []
-    previous = signal.signal(signal.SIGINT, lambda signum, frame: received.append(signum))
+    previous = {
+        s: signal.signal(s, lambda signum, frame: received.append(signum)) for s in STOP_SIGNALS
+    }
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
-    if received and not drop and callable(previous):
-        previous(signal.SIGINT, None)
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    if received and not drop:
+        handler = previous[received[0]]
+        if callable(handler):
+            handler(received[0], None)
 
 
 def create_simulation(
@@ -147,6 +156,7 @@ def run(
     progress: bool = True,
     snapshot_after: float = 0.0,
     restart: bool = False,
+    overwrite: bool = False,
     verbose: bool = False,
 ) -> Result:
     """Run `case` to its end time, writing results.h5 and probes.csv into `out_dir`, and
@@ -161,22 +171,37 @@ def run(
     outputs are cut back to the checkpoint and appended to: the result is bitwise that of a
     straight run.
 
+    The run locks `out_dir` for its lifetime and refuses one another run holds, and one holding
+    an earlier run unless `restart` or `overwrite` (replace it, once this run's first chunk is
+    written; rsmps.run_dir).
+
     Raises `CaseError`, `SolverError` (numerical trouble, with time, step, particle and value;
-    the last checkpoint stays), `RunInterrupted` (Ctrl-C: the run stopped at the end of a step,
-    outputs flushed, checkpoint written) or KeyboardInterrupt (before the first step); the
-    output written so far stays valid and records the status.
+    the last checkpoint stays), `RunInterrupted` (Ctrl-C, SIGTERM or SIGHUP: the run stopped at
+    the end of a step, outputs flushed, checkpoint written) or KeyboardInterrupt (before the
+    first step; `rsmps.errors.Terminated` for SIGTERM and SIGHUP); the output written so far
+    stays valid and records the status.
     """
     if not isinstance(case, Case):
         case = load_case(case)
-    out_dir = Path(out_dir)
-    ckpt: Checkpoint | None = None
-    if restart:
-        ckpt = read_checkpoint(out_dir)
-        check_case(case, ckpt)
-    sim = create_simulation(case, build_tank(case), threads=threads)
-    if ckpt is not None:
-        sim.restore(ckpt.core)
-    return _Loop(case, out_dir, sim, ckpt, progress, verbose, snapshot_after).run()
+    run_dir = RunDir(out_dir, restart=restart, overwrite=overwrite)
+    with stop_on_signals(), run_dir:
+        ckpt: Checkpoint | None = None
+        if restart:
+            ckpt = read_checkpoint(run_dir.path)
+            check_case(case, ckpt)
+        sim = create_simulation(case, build_tank(case), threads=threads)
+        if ckpt is not None:
+            sim.restore(ckpt.core)
+        loop = _Loop(case, run_dir.path, sim, ckpt, progress, verbose, snapshot_after)
+        run_dir.set_aside()
+        try:
+            return loop.run(run_dir.commit)
+        except KeyboardInterrupt:
+            run_dir.commit()  # the new run stopped with a checkpoint: it replaces the old
+            raise
+        except BaseException:
+            run_dir.roll_back()
+            raise
 
 
 class _Loop:
@@ -218,6 +243,15 @@ class _Loop:
         self.spilled = int(sim.spilled)
         """fluid particles spilled over the walls so far (noted as the count grows)"""
         self.next_checkpoint = self._checkpoint_due_after(self.t0)
+        self.flushed = self.t0
+        """s: simulated time up to which the files are written and flushed"""
+        self.checkpointed: float | None = self.t0 if ckpt is not None else None
+        """s: time of the last checkpoint written, if any"""
+        self.broken = False
+        """whether a write failed (nothing more is written then)"""
+        self.sizes = self._sizes()
+        self.growth = 0
+        """bytes: the most the output files grew in one chunk"""
 
     def target(self, i: int) -> float:
         """End time of chunk i = 1 .. n_chunks, s."""
@@ -233,9 +267,62 @@ class _Loop:
         """s of wall time since the run first started (restarts add up)."""
         return self.wall0 + _time.perf_counter() - self.start
 
+    def _sizes(self) -> list[int]:
+        paths = (self.writer.results_path, self.writer.csv_path, self.snapshots.path)
+        return [p.stat().st_size if p.exists() else 0 for p in paths]
+
+    def short_of_room(self) -> str | None:
+        """Why the next chunk's writes and a checkpoint might not fit (twice the most the
+        files grew in one chunk, twice the checkpoint's size, 64 KiB), or None when they fit."""
+        sizes = self._sizes()
+        self.growth = max(self.growth, sum(sizes) - sum(self.sizes))
+        self.sizes = sizes
+        ckpt = self.out_dir / "checkpoint.h5"
+        ckpt_size = ckpt.stat().st_size if ckpt.exists() else 64 * len(self.sim.kind)
+        need = 2 * self.growth + 2 * ckpt_size + 64 * 1024
+        left = room(self.out_dir, max(sizes))
+        if left >= need:
+            return None
+        return (
+            f"{self.out_dir}: {max(left, 0) / 1024**2:.3g} MiB left for the output (free disk "
+            f"space, ulimit -f), the run needs about {need / 1024**2:.3g} MiB more"
+        )
+
+    @contextlib.contextmanager
+    def _writing(self) -> Iterator[None]:
+        """A failed write (disk full, I/O error) as one `OutputError` naming what is kept; what
+        h5py prints while its handles of the failed file fail to close is dropped."""
+        stderr, sys.stderr = sys.stderr, io.StringIO()
+        try:
+            yield
+        except RsmpsError:
+            raise
+        except (OSError, RuntimeError) as e:
+            self.broken = True
+            traceback.clear_frames(e.__traceback__)
+            self.writer.abandon()
+            self.snapshots.abandon()
+            kept = f"probes.csv holds the run up to t = {self.flushed:.6g} s"
+            if self.checkpointed is not None:
+                kept += f", checkpoint.h5 its state at t = {self.checkpointed:.6g} s"
+            kept += " (results.h5 may not open)"
+            raise OutputError(
+                f"{self.out_dir}: writing the output failed at t = {float(self.sim.time):.6g} s "
+                f"({write_failure(e)}); {kept}",
+                broken=True,
+            ) from None
+        else:
+            stderr.write(sys.stderr.getvalue())
+        finally:
+            sys.stderr = stderr
+
     def record(self) -> int:
         """Drain probe samples and step records into the files, flush; returns the PCG
         iterations of the last step."""
+        with self._writing():
+            return self._record()
+
+    def _record(self) -> int:
         sim, writer = self.sim, self.writer
         writer.append_probes(*sim.take_probe_samples())
         writer.append_steps(*sim.take_step_log())
@@ -252,26 +339,45 @@ class _Loop:
             self.spilled = spilled
         writer.set_progress(steps, wall, spilled)
         writer.flush()
+        self.flushed = float(sim.time)
         return int(sim.last_step_stats()["pcg_iterations"]) if steps > 0 else 0
 
     def checkpoint(self) -> Path:
         t = float(self.sim.time)
-        return write_checkpoint(
-            self.out_dir, self.sim, self.case, self.writer.position(t), self.snapshots.position()
-        )
+        with self._writing():
+            path = write_checkpoint(
+                self.out_dir,
+                self.sim,
+                self.case,
+                self.writer.position(t),
+                self.snapshots.position(),
+            )
+        self.checkpointed = t
+        return path
 
     def finish_chunk(self, i: int) -> int:
-        """The work at the end of chunk i (safe to repeat): drain, snapshot, checkpoint."""
+        """The work at the end of chunk i (safe to repeat): drain, snapshot, checkpoint; when
+        the disk is nearly full, a checkpoint and `OutputError` instead of the snapshot."""
+        short = self.short_of_room()
         last = self.record()
         t = float(self.sim.time)
-        if self.snapshots.maybe_write(self.sim):
+        if short is not None:
+            self.checkpoint()
+            raise OutputError(
+                f"{short}; stopped at t = {t:.6g} s with a checkpoint: make room and continue "
+                "with --restart"
+            )
+        with self._writing():
+            wrote = self.snapshots.maybe_write(self.sim)
+        if wrote:
             self.bar.note(f"snapshot {self.snapshots.count} at t = {t:.4g} s")
         if i < self.n_chunks and t >= self.next_checkpoint - 1e-9:
             self.checkpoint()
             self.next_checkpoint = self._checkpoint_due_after(t)
         return last
 
-    def run(self) -> Result:
+    def run(self, started: Callable[[], None]) -> Result:
+        """The loop; `started()` is called once the first chunk is on disk."""
         sim, writer, snapshots = self.sim, self.writer, self.snapshots
         dt = self.case.time.step
         first = next(
@@ -286,36 +392,43 @@ class _Loop:
                 snapshots.open()
             stack.callback(snapshots.close)
             if self.ckpt is None:
-                with _sigint_deferred():
+                with _signals_deferred():
                     snapshots.maybe_write(sim)
             i = first
             try:
                 for i in range(first, self.n_chunks + 1):
                     sim.advance_to(self.target(i))
-                    with _sigint_deferred():
+                    with _signals_deferred():
                         self.finish_chunk(i)
+                    started()
                     self.bar.update(
                         sim,
                         int(sim.step_count) - self.step0,
                         _time.perf_counter() - self.start,
                         final=i == self.n_chunks,
                     )
-                with _sigint_deferred():
+                with _signals_deferred():
                     self.record()
                     self.checkpoint()
-            except KeyboardInterrupt:
-                with _sigint_deferred(drop=True):
+                started()
+            except KeyboardInterrupt as e:
+                with _signals_deferred(drop=True):
                     if i <= self.n_chunks and sim.time >= self.target(i) - 0.5 * dt:
                         self.finish_chunk(i)
                     else:
                         self.record()
                     path = self.checkpoint()
                 raise RunInterrupted(
-                    float(sim.time), int(sim.step_count), path, self.out_dir
+                    float(sim.time),
+                    int(sim.step_count),
+                    path,
+                    self.out_dir,
+                    getattr(e, "signum", signal.SIGINT),
                 ) from None
             except BaseException:
-                with contextlib.suppress(Exception):
-                    self.record()
+                if not self.broken:
+                    with contextlib.suppress(Exception):
+                        self.record()
                 raise
         return Result(
             out_dir=self.out_dir,
