@@ -175,6 +175,15 @@ CATALOGUE = {
         ("{tmp}/fresh/checkpoint.h5.tmp", "symbolic link"),
         _plant_link("checkpoint.h5.tmp"),
     ),
+    # Probe radii (issue 22 item 4): at most 10 particles.spacing, in `run` and `info`
+    "probe-radius-1e4": Bad(
+        ("run", "{case}", "--out", "{tmp}/r", "--set", "probes[0].radius=1e4"),
+        ("probes[0].radius = 10000.0 (from override)", "at most 10 particles.spacing = 0.1 m"),
+    ),
+    "info-probe-radius-10": Bad(
+        ("info", "{case}", "--set", "probes[0].radius=10.0"),
+        ("probes[0].radius = 10.0 (from override)", "at most 10 particles.spacing"),
+    ),
 }
 
 

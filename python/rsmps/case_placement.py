@@ -19,6 +19,7 @@ from rsmps.case_schema import (
     ELEVATION_RADIUS,
     MIN_FLUID_PARTICLES,
     PROBE_KEYS,
+    PROBE_RADIUS_MAX,
     PROBE_WALL_TOLERANCE,
     SCHEMA,
     WALLS,
@@ -124,6 +125,14 @@ def place_probes(
                 if "radius" in table
                 else default * lattice.spacing
             )
+            largest_radius = PROBE_RADIUS_MAX * lattice.spacing
+            if radius > largest_radius:
+                raise v.fail(
+                    f"{where}.radius",
+                    radius,
+                    f"must be at most {PROBE_RADIUS_MAX:g} particles.spacing = "
+                    f"{largest_radius:g} m (a few kernel radii)",
+                )
         if kind == "pressure":
             position = v.vector(f"{where}.position", table["position"])
             normal = _pressure_normal(v, where, name, table, position, lattice, boxes)

@@ -232,8 +232,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
             "float",
             "m",
             DERIVED,
-            "pressure, elevation: sensing radius; default: 2.1 particles.spacing (pressure), "
-            "1.2 particles.spacing (elevation)",
+            "pressure, elevation: sensing radius; at most 10 particles.spacing (five kernel radii "
+            "of 2.1 l0: the probe's set-up sums a lattice over its radius); default: 2.1 "
+            "particles.spacing (pressure), 1.2 particles.spacing (elevation)",
             POSITIVE,
         ),
         "diameter": Key(
@@ -316,6 +317,10 @@ PROBE_UNITS = {"pressure": "Pa", "elevation": "m"}
 """Unit of a probe's value by kind; force: N (3D), N/m (2D), see `probe_units`."""
 ELEVATION_RADIUS = 1.2
 """Default sensing radius of a wave gauge, in particles.spacing."""
+PROBE_RADIUS_MAX = 10.0
+"""The largest sensing radius of a probe, in particles.spacing: a few kernel radii (2.1 l0 by
+default). A probe's set-up sums over a lattice of its radius, so its cost grows as its
+(radius / spacing)^dimension."""
 
 PROBE_WALL_TOLERANCE = 0.5
 """A probe must lie within this many particles.spacing of a wall plane (and of its extent)."""
