@@ -150,6 +150,21 @@ def _plant_link(name: str) -> Callable[[Path], None]:
     return plant
 
 
+def _plant_fifo(name: str) -> Callable[[Path], None]:
+    def plant(tmp: Path) -> None:
+        os.mkfifo(tmp / name)
+
+    return plant
+
+
+def _plant_sparse(name: str, size: int) -> Callable[[Path], None]:
+    def plant(tmp: Path) -> None:
+        with open(tmp / name, "wb") as fh:
+            fh.truncate(size)
+
+    return plant
+
+
 CATALOGUE = {
     # The run directory (issue 22 items 1, 3, 11)
     "out-empty": Bad(("run", "{case}", "--out", ""), ("--out", "empty path")),
@@ -183,6 +198,32 @@ CATALOGUE = {
     "info-probe-radius-10": Bad(
         ("info", "{case}", "--set", "probes[0].radius=10.0"),
         ("probes[0].radius = 10.0 (from override)", "at most 10 particles.spacing"),
+    ),
+    # Devices, FIFOs and oversized files (issue 22 item 8)
+    "case-dev-zero": Bad(("run", "/dev/zero", "--out", "{tmp}/r"), ("/dev/zero: a device",)),
+    "case-fifo": Bad(
+        ("run", "{tmp}/fifo.toml", "--out", "{tmp}/r"),
+        ("{tmp}/fifo.toml: a FIFO",),
+        _plant_fifo("fifo.toml"),
+    ),
+    "case-17-mib": Bad(
+        ("info", "{tmp}/big.toml"),
+        ("{tmp}/big.toml: larger than 16 MiB",),
+        _plant_sparse("big.toml", 17 * 2**20),
+    ),
+    "table-dev-zero": Bad(
+        ("run", "{case}", "--out", "{tmp}/r", "--set", 'motion.table="/dev/zero"'),
+        ("motion.table", "/dev/zero: a device"),
+    ),
+    "table-fifo": Bad(
+        ("info", "{case}", "--set", 'motion.table="{tmp}/m.csv"'),
+        ("motion.table", "{tmp}/m.csv: a FIFO"),
+        _plant_fifo("m.csv"),
+    ),
+    "table-65-mib": Bad(
+        ("info", "{case}", "--set", 'motion.table="{tmp}/m.csv"'),
+        ("motion.table", "{tmp}/m.csv: larger than 64 MiB"),
+        _plant_sparse("m.csv", 65 * 2**20),
     ),
 }
 

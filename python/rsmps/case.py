@@ -29,7 +29,7 @@ from rsmps.case_placement import (
     tank_lattice,
 )
 from rsmps.case_schema import ARRAY_SECTIONS, HARMONIC, SCHEMA, TABLE_COLUMNS, short_value
-from rsmps.case_validation import Validator
+from rsmps.case_validation import CASE_FILE_MAX_BYTES, Validator, read_input_file
 from rsmps.errors import CaseError
 from rsmps.motion_table import read_motion
 
@@ -58,7 +58,8 @@ def load_case(path: str | Path, *, set: Mapping[str, Any] | None = None, **overr
     path_of_file = Path(path)
     label = str(path_of_file)
     try:
-        text = path_of_file.read_text(encoding="utf-8")
+        data = read_input_file(path_of_file, CASE_FILE_MAX_BYTES)
+        text = data.decode("utf-8").replace("\r\n", "\n").replace("\r", "\n")
     except UnicodeDecodeError as e:
         raise CaseError(f"{label}: not a text file in UTF-8 (byte {e.start}): {e.reason}") from None
     try:

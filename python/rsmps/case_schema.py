@@ -171,10 +171,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
             "",
             ABSENT,
             "CSV file of the motion: a header row, then columns t (s), x, y, z (m), roll, pitch, "
-            "yaw (deg), any of them but t; 2D reads t, x, z, pitch only. Path relative to the "
-            "case file; a leading ${RSMPS_DATA} is the reference-data folder (environment "
-            "variable RSMPS_DATA, default <repo>/../shared/data). Strictly increasing t covering "
-            "[0, time.end]; interpolated by a natural cubic spline; added to the harmonics",
+            "yaw (deg), any of them but t; 2D reads t, x, z, pitch only; a regular file of at most "
+            "64 MiB. Path relative to the case file; a leading ${RSMPS_DATA} is the reference-data "
+            "folder (environment variable RSMPS_DATA, default <repo>/../shared/data). Strictly "
+            "increasing t covering [0, time.end]; interpolated by a natural cubic spline; added to "
+            "the harmonics",
         ),
         "table_columns": Key(
             "columns",

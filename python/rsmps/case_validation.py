@@ -9,7 +9,9 @@ obstacles, probes) is checked by `rsmps.case_placement`, the motion table by
 from __future__ import annotations
 
 import math
+import os
 import re
+import stat
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -36,6 +38,36 @@ from rsmps.errors import CaseError
 _NAME_RE = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.\-]*")
 """A probe's name: letters, digits, '_', '-' and '.', starting with a letter, a digit or '_' (an
 HDF5 group name: "." and ".." are not)."""
+
+
+CASE_FILE_MAX_BYTES = 16 * 2**20
+"""The largest case file read: 16 MiB (a case file is a few kB of TOML)."""
+MOTION_TABLE_MAX_BYTES = 64 * 2**20
+"""The largest motion table read: 64 MiB (about 600,000 rows of seven columns)."""
+
+
+def read_input_file(path: Path, limit: int) -> bytes:
+    """The bytes of the regular file at `path`, at most `limit` of them; a device, a FIFO, a
+    directory or a larger file is refused with a `CaseError` naming `path` and the limit
+    (before anything is read: a FIFO is opened without waiting for a writer)."""
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+    with os.fdopen(fd, "rb") as fh:
+        mode = os.fstat(fd).st_mode
+        if not stat.S_ISREG(mode):
+            kind = (
+                "a directory"
+                if stat.S_ISDIR(mode)
+                else "a FIFO"
+                if stat.S_ISFIFO(mode)
+                else "a socket"
+                if stat.S_ISSOCK(mode)
+                else "a device"
+            )
+            raise CaseError(f"{path}: {kind}, not a regular file")
+        data = fh.read(limit + 1)
+    if len(data) > limit:
+        raise CaseError(f"{path}: larger than {limit // 2**20} MiB, the most rsmps reads here")
+    return data
 
 
 class Validator:

@@ -55,7 +55,8 @@ HEADER = """\
 python/rsmps/case_schema.py. Do not edit by hand: a test fails when this file differs from the
 code. -->
 
-A case is a TOML file. Coordinates are in the tank frame, origin at the centre of the tank
+A case is a TOML file in UTF-8, a regular file of at most 16 MiB (a device or a FIFO is
+refused). Coordinates are in the tank frame, origin at the centre of the tank
 bottom: 3D `(x, y, z)` with `x` along the length, `y` along the width, `z` up; 2D uses the
 x-z plane, so a point is `[x, z]`. Units are SI unless a key says otherwise (angles in
 degrees, radii in particle spacings `l0`). Examples: `cases/*.toml`.

@@ -7,6 +7,7 @@ Errors name the file, the row, the column and the value.
 from __future__ import annotations
 
 import csv
+import io
 import math
 import os
 from pathlib import Path
@@ -26,7 +27,7 @@ from rsmps.case_schema import (
     toml_key,
     toml_value,
 )
-from rsmps.case_validation import Validator
+from rsmps.case_validation import MOTION_TABLE_MAX_BYTES, Validator, read_input_file
 from rsmps.errors import CaseError
 
 
@@ -103,12 +104,14 @@ def read_motion_table(v: Validator, table: dict[str, Any], time: Time) -> Motion
         for name, x in table.get("table_scale", {}).items()
     }
     try:
-        with open(path, newline="", encoding="utf-8") as fh:
-            rows = [
-                (line, row)
-                for line, row in enumerate(csv.reader(fh), start=1)
-                if row and not row[0].lstrip().startswith("#")
-            ]
+        text = read_input_file(path, MOTION_TABLE_MAX_BYTES).decode("utf-8")
+        rows = [
+            (line, row)
+            for line, row in enumerate(csv.reader(io.StringIO(text, newline="")), start=1)
+            if row and not row[0].lstrip().startswith("#")
+        ]
+    except CaseError as e:
+        raise v.fail("motion.table", file, str(e)) from None
     except OSError as e:
         raise v.fail("motion.table", file, f"cannot read {path}: {e.strerror}") from None
     except (ValueError, csv.Error) as e:  # not UTF-8, a NUL byte, an oversized field
