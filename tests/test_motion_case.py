@@ -105,10 +105,29 @@ def test_rsmps_data_prefix_is_expanded_from_the_environment(tmp_path, write_case
     assert case.motion.table.file == "${RSMPS_DATA}/set/m.csv"
 
 
-def test_rsmps_data_defaults_to_the_shared_data_beside_the_repo(monkeypatch):
-    from rsmps.case_schema import DEFAULT_DATA_DIR
+def test_rsmps_data_defaults_to_the_shared_data_beside_the_repo():
+    from rsmps.case_schema import default_data_dir
 
-    assert DEFAULT_DATA_DIR == Path(__file__).resolve().parents[1].parent / "shared" / "data"
+    assert default_data_dir() == Path(__file__).resolve().parents[1].parent / "shared" / "data"
+
+
+def test_rsmps_data_unset_in_an_installed_wheel_is_one_line_saying_to_set_it(
+    tmp_path, write_case, monkeypatch
+):
+    import rsmps.motion_table
+    from rsmps.case_schema import default_data_dir
+
+    installed = tmp_path / "venv" / "lib" / "python3.11" / "site-packages" / "rsmps"
+    installed.mkdir(parents=True)
+    (tmp_path / "venv" / "lib" / "pyproject.toml").write_text("")  # not a checkout's python/
+    assert default_data_dir(installed) is None
+    monkeypatch.delenv("RSMPS_DATA", raising=False)
+    monkeypatch.setattr(rsmps.motion_table, "default_data_dir", lambda: default_data_dir(installed))
+    text = with_motion(replace_end(CASE_2D, 0.5), 'table = "${RSMPS_DATA}/set/m.csv"')
+    with pytest.raises(
+        CaseError, match=r"motion\.table = .*RSMPS_DATA is not set .*set RSMPS_DATA"
+    ):
+        load_case(write_case(text))
 
 
 @pytest.mark.parametrize(

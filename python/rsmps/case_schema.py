@@ -173,9 +173,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
             "CSV file of the motion: a header row, then columns t (s), x, y, z (m), roll, pitch, "
             "yaw (deg), any of them but t; 2D reads t, x, z, pitch only; a regular file of at most "
             "64 MiB. Path relative to the case file; a leading ${RSMPS_DATA} is the reference-data "
-            "folder (environment variable RSMPS_DATA, default <repo>/../shared/data). Strictly "
-            "increasing t covering [0, time.end]; interpolated by a natural cubic spline; added to "
-            "the harmonics",
+            "folder (environment variable RSMPS_DATA, default <repo>/../shared/data in a checkout; "
+            "an installed wheel has no default). Strictly increasing t covering [0, time.end]; "
+            "interpolated by a natural cubic spline; added to the harmonics",
         ),
         "table_columns": Key(
             "columns",
@@ -305,8 +305,19 @@ TABLE_COLUMNS = ("t", "x", "y", "z", "roll", "pitch", "yaw")
 TABLE_COLUMNS_2D = ("t", "x", "z", "pitch")
 DATA_ENV = "RSMPS_DATA"
 """Environment variable of the reference-data folder, expanded in `motion.table` paths."""
-DEFAULT_DATA_DIR = Path(__file__).resolve().parents[2].parent / "shared" / "data"
-"""Where ${RSMPS_DATA} points when the variable is unset: <repo>/../shared/data."""
+
+
+def default_data_dir(package: Path | None = None) -> Path | None:
+    """Where ${RSMPS_DATA} points when the variable is unset: ../shared/data beside the
+    checkout whose python/rsmps is `package` (this package by default; an editable install), or
+    None for a package installed from a wheel, which has no checkout around it."""
+    package = package or Path(__file__).resolve().parent
+    repo = package.parents[1]
+    if package.parent.name == "python" and (repo / "pyproject.toml").is_file():
+        return repo.parent / "shared" / "data"
+    return None
+
+
 WALLS = {"x-": (0, -1), "x+": (0, 1), "y-": (1, -1), "y+": (1, 1), "z-": (2, -1), "z+": (2, 1)}
 """Force-probe wall name -> (3D axis, side)."""
 PROBE_KEYS = {

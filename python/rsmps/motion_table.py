@@ -18,12 +18,12 @@ import numpy as np
 from rsmps.case_model import Motion, MotionTable, Time
 from rsmps.case_schema import (
     DATA_ENV,
-    DEFAULT_DATA_DIR,
     DOFS,
     DOFS_2D,
     SCHEMA,
     TABLE_COLUMNS,
     TABLE_COLUMNS_2D,
+    default_data_dir,
     toml_key,
     toml_value,
 )
@@ -66,8 +66,15 @@ def table_path(v: Validator, value: str) -> Path:
     """The file `motion.table` names: relative to the case file, ${RSMPS_DATA} expanded."""
     prefix = "${" + DATA_ENV + "}"
     if value.startswith(prefix):
-        root = os.environ.get(DATA_ENV) or str(DEFAULT_DATA_DIR)
-        value = root + value[len(prefix) :]
+        root = os.environ.get(DATA_ENV) or default_data_dir()
+        if root is None:
+            raise v.fail(
+                "motion.table",
+                value,
+                f"{DATA_ENV} is not set and this rsmps is installed outside a checkout (no "
+                f"../shared/data beside it): set {DATA_ENV} to the reference-data folder",
+            )
+        value = str(root) + value[len(prefix) :]
     elif "${" in value:
         raise v.fail("motion.table", value, f"only a leading {prefix} is expanded in the path")
     try:
