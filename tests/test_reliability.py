@@ -14,8 +14,10 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import h5py
+import numpy as np
 import pytest
 from conftest import CASE_2D, ROOT
 
@@ -243,6 +245,79 @@ def test_catalogue_one_line_exit_2_earlier_run_intact(name, earlier, tmp_path):
         assert sorted(p.name for p in (tmp_path / "fresh").iterdir() if p.name[0] != ".") == [
             next(p.name for p in (tmp_path / "fresh").iterdir() if p.is_symlink())
         ], "nothing but the planted link"
+
+
+def _edit_core(key: str, change: Callable[[Any], Any]) -> Callable[[h5py.File], None]:
+    def edit(f: h5py.File) -> None:
+        value = change(f["core"][key][()])
+        del f["core"][key]
+        if value is not None:
+            f["core"][key] = value
+
+    return edit
+
+
+def _set_attr(group: str, key: str, value: Any) -> Callable[[h5py.File], None]:
+    def edit(f: h5py.File) -> None:
+        if value is None:
+            del f[group].attrs[key]
+        else:
+            f[group].attrs[key] = value
+
+    return edit
+
+
+def _nan_first(a: Any) -> Any:
+    a[0] = np.nan
+    return a
+
+
+def _replace_case(f: h5py.File) -> None:
+    del f["case"]
+    f["case"] = "{not json"
+
+
+RESTART_EDITS: dict[str, tuple[Callable[[h5py.File], None], tuple[str, ...]]] = {
+    # Hand-edited checkpoints (issue 22 item 10): what `--restart` reads, edited
+    "no-positions": (_edit_core("positions", lambda a: None), ('missing key "positions"',)),
+    "positions-float32": (
+        _edit_core("positions", lambda a: a.astype(np.float32)),
+        ("positions must be a 2-d float64 array",),
+    ),
+    "positions-short": (_edit_core("positions", lambda a: a[:-3]), ("positions has", "particles")),
+    "pressure-nan": (_edit_core("pressure", _nan_first), ("non-finite value",)),
+    "core-format-99": (_edit_core("format", lambda a: np.int64(99)), ("format 99",)),
+    "step-text": (_set_attr("/", "step", "abc"), ("attribute step = 'abc'", "integer >= 0")),
+    "time-nan": (_set_attr("/", "time", np.nan), ("attribute time = nan",)),
+    "no-csv-bytes": (_set_attr("results", "csv_bytes", None), ("no attribute 'csv_bytes'",)),
+    "rows-negative": (_set_attr("results", "probe_rows", -1), ("probe_rows = -1",)),
+    "case-not-json": (_replace_case, ("/case is not the case as JSON text",)),
+}
+
+
+def _older_results(run: Path) -> None:
+    with h5py.File(run / "results.h5", "r+") as f:
+        f["probes/P1/time"].resize((10,))
+
+
+@pytest.mark.parametrize("name", [*RESTART_EDITS, "results-older-copy"])
+def test_restart_from_an_edited_run_is_one_line_and_touches_nothing(name, earlier, tmp_path):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(earlier.out, run)
+    if name == "results-older-copy":  # results.h5 restored from an older copy
+        _older_results(run)
+        needles: tuple[str, ...] = ("/probes/P1/time of results.h5 has 10 rows", "older copy")
+    else:
+        edit, needles = RESTART_EDITS[name]
+        with h5py.File(run / "checkpoint.h5", "r+") as f:
+            edit(f)
+    before = digest(run)
+    line = one_error_line(rsmps("run", str(earlier.case), "--restart", str(run), "--end", "0.04"))
+    for needle in needles:
+        assert needle in line, line
+    assert digest(run) == before
 
 
 def test_a_case_stem_of_dots_runs_under_runs(tmp_path):

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -132,29 +133,93 @@ def _fsync(path: Path) -> None:
         os.close(fd)
 
 
+RESULTS_POSITION = ("time", "probe_rows", "step_rows", "chunk_rows", "csv_bytes", "steps")
+RESULTS_POSITION += ("wall_time_s",)
+"""The attributes of `/results`: `ResultsWriter.position()`."""
+SNAPSHOTS_POSITION = ("count", "next_due")
+"""The attributes of `/snapshots`: `SnapshotWriter.position()`."""
+_COUNTS = {"step", "format", "probe_rows", "step_rows", "chunk_rows", "csv_bytes", "steps", "count"}
+"""Attributes that hold a count (a non-negative integer); the others hold a time (s)."""
+
+
+def _number(path: Path, attrs: h5py.AttributeManager, where: str, key: str) -> Any:
+    """Attribute `key` of `where` (a count, an int, or a time, a float: see `_COUNTS`),
+    checked: a real scalar, finite and >= 0 (a due time may be inf); `RsmpsError` otherwise."""
+    if key not in attrs:
+        raise RsmpsError(f"{path}: not a readable checkpoint: {where} has no attribute {key!r}")
+    value = attrs[key]
+    count = key in _COUNTS
+    kinds: tuple[type, ...] = (np.integer,) if count else (np.integer, np.floating)
+    x = (int(value) if count else float(value)) if isinstance(value, kinds) else math.nan
+    if x >= 0 and (math.isfinite(x) or key == "next_due"):
+        return x
+    expected = "an integer >= 0" if count else "a number of seconds >= 0"
+    shown = (
+        f"an array of shape {np.shape(value)}"
+        if np.ndim(value)
+        else repr(value)
+        if isinstance(value, str)
+        else str(value)
+    )
+    raise RsmpsError(
+        f"{path}: not a readable checkpoint: {where} attribute {key} = {shown}, expected {expected}"
+    )
+
+
 def read_checkpoint(out_dir: str | Path) -> Checkpoint:
-    """The checkpoint in the run directory `out_dir`; `RsmpsError` when there is none."""
+    """The checkpoint in the run directory `out_dir`; `RsmpsError` when there is none or it is
+    not one (a missing or hand-edited dataset or attribute, names it); the `/core` arrays are
+    checked by `Simulation.restore`."""
     path = Path(out_dir) / FILE_NAME
     if not path.is_file():
         raise RsmpsError(f"{out_dir}: no {FILE_NAME} to restart from")
     newest = checkpoint_format()
     try:
         with h5py.File(path, "r") as f:
-            if not 1 <= int(f.attrs["format"]) <= newest:
+            fmt = int(_number(path, f.attrs, "/", "format"))
+            if not 1 <= fmt <= newest:
+                raise RsmpsError(f"{path}: checkpoint format {fmt}, this rsmps reads 1 to {newest}")
+            digest = f.attrs.get("motion_digest")
+            if not isinstance(digest, str):
                 raise RsmpsError(
-                    f"{path}: checkpoint format {f.attrs['format']}, this rsmps reads 1 to {newest}"
+                    f"{path}: not a readable checkpoint: / attribute motion_digest = "
+                    f"{digest!r}, expected the SHA-256 text of the motion"
                 )
+            case = f.get("case")
+            text = case[()] if isinstance(case, h5py.Dataset) and case.shape == () else None
+            try:
+                resolved = json.loads(text.decode() if isinstance(text, bytes) else str(text))
+            except (ValueError, UnicodeDecodeError):
+                resolved = None
+            if text is None or not isinstance(resolved, dict):
+                raise RsmpsError(
+                    f"{path}: not a readable checkpoint: /case is not the case as JSON text"
+                )
+            groups = {}
+            for name in ("core", "results", "snapshots"):
+                if not isinstance(f.get(name), h5py.Group):
+                    raise RsmpsError(f"{path}: not a readable checkpoint: no group /{name}")
+                groups[name] = f[name]
+            for key, item in groups["core"].items():
+                if not isinstance(item, h5py.Dataset):
+                    raise RsmpsError(f"{path}: not a readable checkpoint: /core/{key} is a group")
             return Checkpoint(
                 path=path,
-                time=float(f.attrs["time"]),
-                step=int(f.attrs["step"]),
-                case=json.loads(f["case"][()]),
-                motion_digest=str(f.attrs["motion_digest"]),
-                core={k: f["core"][k][()] for k in f["core"]},
-                results={k: v.item() for k, v in f["results"].attrs.items()},
-                snapshots={k: v.item() for k, v in f["snapshots"].attrs.items()},
+                time=_number(path, f.attrs, "/", "time"),
+                step=int(_number(path, f.attrs, "/", "step")),
+                case=resolved,
+                motion_digest=digest,
+                core={k: v[()] for k, v in groups["core"].items()},
+                results={
+                    k: _number(path, groups["results"].attrs, "/results", k)
+                    for k in RESULTS_POSITION
+                },
+                snapshots={
+                    k: _number(path, groups["snapshots"].attrs, "/snapshots", k)
+                    for k in SNAPSHOTS_POSITION
+                },
             )
-    except (OSError, KeyError) as e:
+    except OSError as e:
         raise RsmpsError(f"{path}: not a readable checkpoint ({e})") from e
 
 

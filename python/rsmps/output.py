@@ -254,13 +254,14 @@ class ResultsWriter:
         except KeyError as e:
             h5.close()
             raise RsmpsError(f"{where}: results.h5 lacks {e}") from e
-        for ds, n in cut:
-            if ds.shape[0] < n:
-                h5.close()
-                raise RsmpsError(
-                    f"{where}: {ds.name} of results.h5 has {ds.shape[0]} rows, the checkpoint "
-                    f"recorded {n}"
-                )
+        short = [(ds.name, ds.shape[0], n) for ds, n in cut if ds.shape[0] < n]
+        if short:
+            h5.close()
+            name, have, n = short[0]
+            raise RsmpsError(
+                f"{where}: {name} of results.h5 has {have} rows, the checkpoint recorded {n} "
+                "(is results.h5 an older copy?)"
+            )
         for ds, n in cut:
             ds.resize((n,))
         self._h5 = h5
