@@ -441,3 +441,25 @@ def test_a_failed_write_is_one_line_without_a_crash(tmp_path):
     rows = (out / "probes.csv").read_text(encoding="utf-8").splitlines()
     assert rows[0].startswith("time [s],P1 [Pa]") and all(len(x.split(",")) == 2 for x in rows)
     assert not (out / "checkpoint.h5.tmp").exists()
+
+
+def test_the_memory_guard_honours_the_address_space_limit(earlier):
+    import resource
+
+    from rsmps.case_schema import MAX_MEMORY_BYTES, memory_limit
+
+    assert memory_limit(8 << 30, None, None) == (8 << 30, "this machine's memory")
+    assert memory_limit(8 << 30, 3 << 30, 5 << 30)[0] == 3 << 30
+    assert memory_limit(8 << 30, None, 5 << 30) == (5 << 30, "the cgroup's memory limit")
+
+    if MAX_MEMORY_BYTES < 8 << 30:
+        pytest.skip("the machine or cgroup allows less than 8 GiB: the case below fails anyway")
+
+    def two_gib() -> None:
+        resource.setrlimit(resource.RLIMIT_AS, (2 << 30, 2 << 30))
+
+    # 4 million fluid particles, about 4 GiB: within the machine's memory, not within 2 GiB
+    r = rsmps("info", str(earlier.case), "--spacing", "0.0001", preexec=two_gib)
+    line = one_error_line(r)
+    assert "particles.spacing = 0.0001 (from override): gives" in line, line
+    assert "the room under this process's ulimit -v" in line, line

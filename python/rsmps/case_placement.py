@@ -263,7 +263,7 @@ def _too_many(v: Validator, key: str, value: Any, count: float, what: str) -> Ca
         value,
         f"{what} {count:,.0f} particles, about {need / 1024**3:,.3g} GiB at "
         f"{BYTES_PER_PARTICLE} B each (limit {case_schema.MAX_MEMORY_BYTES / 1024**3:.3g} "
-        "GiB, this machine's memory): use a larger spacing",
+        f"GiB, {case_schema.MEMORY_LIMITED_BY}): use a larger spacing",
     )
 
 

@@ -349,9 +349,63 @@ def _machine_memory() -> int:
         return 20 * 1024**3
 
 
-MAX_MEMORY_BYTES = _machine_memory()
+def _address_space_room() -> int | None:
+    """Bytes this process may still map under its address-space limit (`ulimit -v`,
+    RLIMIT_AS), None without one."""
+    try:
+        import resource
+
+        soft = resource.getrlimit(resource.RLIMIT_AS)[0]
+        if soft == resource.RLIM_INFINITY:
+            return None
+        mapped = int(Path("/proc/self/statm").read_text().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+    except (ImportError, OSError, ValueError, IndexError):
+        return None
+    return max(soft - mapped, 0)
+
+
+def _cgroup_memory() -> int | None:
+    """The memory limit of this process's cgroup, bytes (v2 memory.max, v1
+    memory.limit_in_bytes; the cgroup /proc/self/cgroup names, else the mount's root), None
+    without one."""
+    root = Path("/sys/fs/cgroup")
+    candidates = []
+    try:
+        for line in Path("/proc/self/cgroup").read_text().splitlines():
+            _, controllers, where = line.split(":", 2)
+            if controllers == "":
+                candidates.append(root / where.lstrip("/") / "memory.max")
+            elif "memory" in controllers.split(","):
+                candidates.append(root / "memory" / where.lstrip("/") / "memory.limit_in_bytes")
+    except (OSError, ValueError):
+        pass
+    candidates += [root / "memory.max", root / "memory" / "memory.limit_in_bytes"]
+    for path in candidates:
+        try:
+            text = path.read_text().strip()
+        except OSError:
+            continue
+        # "max", or v1's "no limit" (a page-rounded 2^63 - 1)
+        return int(text) if text.isdigit() and int(text) < 2**62 else None
+    return None
+
+
+def memory_limit(physical: int, address_space: int | None, cgroup: int | None) -> tuple[int, str]:
+    """The memory a case may take, bytes, and what sets it: the least of the machine's physical
+    memory, the room under the address-space limit and the cgroup's limit."""
+    limits = [(physical, "this machine's memory")]
+    if address_space is not None:
+        limits.append((address_space, "the room under this process's ulimit -v"))
+    if cgroup is not None:
+        limits.append((cgroup, "the cgroup's memory limit"))
+    return min(limits)
+
+
+MAX_MEMORY_BYTES, MEMORY_LIMITED_BY = memory_limit(
+    _machine_memory(), _address_space_room(), _cgroup_memory()
+)
 """A case needing more than this (particles x BYTES_PER_PARTICLE) is rejected before any array
-is built: the machine's physical memory."""
+is built, naming what sets the limit (`memory_limit`)."""
 MAX_STEPS = 10**9
 """More time steps than this (time.end / time.step) is an error, not a run."""
 

@@ -65,7 +65,8 @@ Every key below has a type, a unit and a default. An unknown key, a wrong type, 
 of range, a probe off the walls or outside the tank and fluid outside the tank are errors
 (`rsmps.CaseError`, on the command line one line `rsmps: error: ...` and exit code 2) that
 name the file, the key and the value, raised before any heavy work; so is a spacing that gives
-too few fluid particles or more particles than the machine's memory holds.
+too few fluid particles or more particles than fit in the memory this process may use (the
+least of the physical memory, the room under `ulimit -v` and the cgroup's memory limit).
 
 Any key can be overridden without editing the file, by its dotted name: on the command line
 `rsmps run CASE.toml --set time.end=0.5 --set motion.sway.amplitude=0.01 --set
