@@ -3,6 +3,8 @@ translation by the Python layer."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import rsmps
@@ -84,6 +86,26 @@ def test_non_finite_or_impossible_api_input_is_a_case_error(case_2d):
     e = raised(sim.add_pressure_probe, [float("nan"), 0.05], [1.0, 0.0], 0.021, 0.005)
     assert type(e) is CaseError and "NaN" in str(e), e
     assert sim.time == 0.0
+
+
+def test_impossible_sizes_are_case_errors_before_allocating(case_2d):
+    """A spacing of 1e-9 m aborted the interpreter on an impossible allocation, a domain of
+    +-1e12 m raised a PanicException (not an Exception), stream_triad(10**12) aborted: each is
+    a CaseError naming what is too large, raised before the arrays are allocated."""
+    p = build_tank(case_2d)
+    zeros = np.zeros_like(p.positions)
+    lo, hi = p.domain_min.tolist(), p.domain_max.tolist()
+    params = simulation_params(case_2d)
+    fine = {**params, "spacing": 1e-9}
+    e = raised(_rsmps.Simulation, p.positions, zeros, p.kind, fine, lo, hi)
+    assert type(e) is CaseError and "cells, more than 64 per particle" in str(e), e
+    e = raised(_rsmps.Simulation, p.positions, zeros, p.kind, params, [-1e12] * 2, [1e12] * 2)
+    assert type(e) is CaseError and "the domain is far larger" in str(e), e
+    # 24 TB: past what the kernel grants unless it overcommits without a check (mode 1)
+    overcommit = Path("/proc/sys/vm/overcommit_memory")
+    if not overcommit.is_file() or overcommit.read_text().strip() != "1":
+        e = raised(_rsmps.stream_triad, 10**12, 1, 1)
+        assert type(e) is CaseError and "cannot be allocated" in str(e), e
 
 
 def test_a_wave_gauge_half_way_between_two_columns_has_a_floor(tmp_path):

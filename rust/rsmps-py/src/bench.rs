@@ -1,6 +1,7 @@
 //! The benchmark's measurements: memory bandwidth (STREAM triad), compute rate, the vector
 //! loops in use, and the rate of the pressure matrix's product.
 
+use crate::errors::to_py;
 use crate::simulation::{on, thread_pool, with_sim, Inner, Simulation};
 use pyo3::prelude::*;
 
@@ -15,7 +16,7 @@ pub(crate) fn stream_triad(
     threads: Option<i64>,
 ) -> PyResult<(f64, f64)> {
     let mut pool = thread_pool(threads)?;
-    let r = on(py, &mut pool, || rsmps::bench::triad(elements, repeats));
+    let r = on(py, &mut pool, || rsmps::bench::triad(elements, repeats)).map_err(to_py)?;
     Ok((r.bytes, r.seconds))
 }
 

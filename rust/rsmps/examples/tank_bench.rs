@@ -121,8 +121,8 @@ fn main() {
     let (rows, nnz) = rsmps::bench::multigrid_levels(&sim);
     println!("multigrid levels: rows {rows:?}, entries {nnz:?}");
     let mv = rsmps::bench::matvec_rate(&sim, 20);
-    let tr = rsmps::bench::triad((mv.bytes / 24.0) as usize, 20);
-    let big = rsmps::bench::triad(1 << 25, 5);
+    let tr = rsmps::bench::triad((mv.bytes / 24.0) as usize, 20).expect("triad arrays");
+    let big = rsmps::bench::triad(1 << 25, 5).expect("triad arrays");
     println!(
         "matvec {:.1} GB/s ({:.1} MB, {:.3} ms); triad {:.1} GB/s at the same size, {:.1} GB/s at 768 MiB",
         mv.gigabytes_per_second(),

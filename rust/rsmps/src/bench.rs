@@ -10,6 +10,7 @@
 //! pointers and the diagonal, `x` once (the gathers hit the cache) and `y` twice (written as
 //! zeros, then summed): [`crate::linalg::upper::UpperCsr::product_bytes`].
 
+use crate::error::Error;
 use crate::linalg::upper::UpperCsr;
 use crate::Simulation;
 use rayon::prelude::*;
@@ -40,12 +41,31 @@ pub fn best(repeats: usize, mut f: impl FnMut()) -> f64 {
         .fold(f64::INFINITY, f64::min)
 }
 
-/// STREAM triad over three arrays of `len` f64, parallel over the current rayon pool.
-pub fn triad(len: usize, repeats: usize) -> Rate {
+/// STREAM triad over three arrays of `len` f64, parallel over the current rayon pool; `Err`
+/// (instead of an abort) when the arrays cannot be allocated.
+pub fn triad(len: usize, repeats: usize) -> Result<Rate, Error> {
     let len = len.max(1);
-    let mut a = vec![0.0f64; len];
-    let b: Vec<f64> = (0..len).into_par_iter().map(|i| i as f64).collect();
-    let c: Vec<f64> = (0..len).into_par_iter().map(|i| 0.5 * i as f64).collect();
+    let array = |fill: f64| -> Result<Vec<f64>, Error> {
+        let mut v = Vec::new();
+        v.try_reserve_exact(len).map_err(|e| {
+            Error::InvalidInput(format!(
+                "the triad's three arrays of {len} f64 ({:.3e} bytes) cannot be allocated: {e}",
+                24.0 * len as f64
+            ))
+        })?;
+        v.resize(len, 0.0);
+        v.par_chunks_mut(1 << 14)
+            .enumerate()
+            .for_each(|(k, chunk)| {
+                for (i, x) in chunk.iter_mut().enumerate() {
+                    *x = fill * ((k << 14) + i) as f64;
+                }
+            });
+        Ok(v)
+    };
+    let mut a = array(0.0)?;
+    let b = array(1.0)?;
+    let c = array(0.5)?;
     let s = 3.0;
     let seconds = best(repeats, || {
         a.par_chunks_mut(1 << 14)
@@ -58,10 +78,10 @@ pub fn triad(len: usize, repeats: usize) -> Rate {
             });
     });
     std::hint::black_box(&a);
-    Rate {
+    Ok(Rate {
         bytes: 24.0 * len as f64,
         seconds,
-    }
+    })
 }
 
 /// Best seconds of `repeats` runs of a compute-bound reference: `tasks` independent chains of

@@ -20,6 +20,14 @@ pub struct CellGrid<const D: usize> {
 }
 
 impl<const D: usize> CellGrid<D> {
+    /// The number of cells of `new(min, max, cell_size)`, as a float (no overflow: inf or NaN
+    /// for a box or cell size no grid can take), to check before building it.
+    pub fn cells(min: Vector<D>, max: Vector<D>, cell_size: f64) -> f64 {
+        (0..D)
+            .map(|d| ((max[d] - min[d]) / cell_size).floor().max(0.0) + 1.0)
+            .product()
+    }
+
     /// A grid covering the box `[min, max]` with cells of side `cell_size`.
     pub fn new(min: Vector<D>, max: Vector<D>, cell_size: f64) -> Self {
         assert!(cell_size > 0.0, "cell size must be positive");

@@ -18,6 +18,14 @@ use crate::workspace::Workspace;
 use crate::Vector;
 use rayon::prelude::*;
 
+/// The cell grid may have at most this many cells per particle, plus [`MAX_CELLS_EXTRA`]: a
+/// tank full of liquid has a particle or more per cell (cells of the kernel radius, > l0), so
+/// a grid past it is a domain far larger than the particles, or a spacing far too small, whose
+/// grid would not fit in memory (a cell costs 8 bytes and more). Checked before it is built.
+pub const MAX_CELLS_PER_PARTICLE: usize = 64;
+/// See [`MAX_CELLS_PER_PARTICLE`]: 2^24 cells (the grid of a small case in a large tank).
+pub const MAX_CELLS_EXTRA: usize = 1 << 24;
+
 /// An MPS simulation in `D` dimensions, in the tank frame.
 pub struct Simulation<const D: usize> {
     params: Params<D>,
@@ -111,7 +119,20 @@ impl<const D: usize> Simulation<D> {
             }
         }
         let radius = params.max_radius();
-        let mut grid = CellGrid::new(domain_min, tank.grid_top(radius), radius);
+        let top = tank.grid_top(radius);
+        let cells = CellGrid::cells(domain_min, top, radius);
+        let most = (MAX_CELLS_PER_PARTICLE * n + MAX_CELLS_EXTRA) as f64;
+        if !(cells <= most) {
+            return Err(Error::InvalidInput(format!(
+                "the cell grid of the domain {:?} to {:?} at the largest kernel radius \
+                 {radius:e} m would have {cells:.3e} cells, more than \
+                 {MAX_CELLS_PER_PARTICLE} per particle + {MAX_CELLS_EXTRA}: the domain is far \
+                 larger than the particles' spacing",
+                domain_min.as_slice(),
+                top.as_slice()
+            )));
+        }
+        let mut grid = CellGrid::new(domain_min, top, radius);
         let mut particles = Particles::new(positions, velocities, kind);
         grid.build(&particles.positions)
             .expect("particles were checked to lie inside the domain");
