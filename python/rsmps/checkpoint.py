@@ -133,8 +133,7 @@ def _fsync(path: Path) -> None:
         os.close(fd)
 
 
-RESULTS_POSITION = ("time", "probe_rows", "step_rows", "chunk_rows", "csv_bytes", "steps")
-RESULTS_POSITION += ("wall_time_s",)
+RESULTS_POSITION = "time probe_rows step_rows chunk_rows csv_bytes steps wall_time_s".split()
 """The attributes of `/results`: `ResultsWriter.position()`."""
 SNAPSHOTS_POSITION = ("count", "next_due")
 """The attributes of `/snapshots`: `SnapshotWriter.position()`."""
@@ -176,7 +175,7 @@ def read_checkpoint(out_dir: str | Path) -> Checkpoint:
     newest = checkpoint_format()
     try:
         with h5py.File(path, "r") as f:
-            fmt = int(_number(path, f.attrs, "/", "format"))
+            fmt = _number(path, f.attrs, "/", "format")
             if not 1 <= fmt <= newest:
                 raise RsmpsError(f"{path}: checkpoint format {fmt}, this rsmps reads 1 to {newest}")
             digest = f.attrs.get("motion_digest")
@@ -206,7 +205,7 @@ def read_checkpoint(out_dir: str | Path) -> Checkpoint:
             return Checkpoint(
                 path=path,
                 time=_number(path, f.attrs, "/", "time"),
-                step=int(_number(path, f.attrs, "/", "step")),
+                step=_number(path, f.attrs, "/", "step"),
                 case=resolved,
                 motion_digest=digest,
                 core={k: v[()] for k, v in groups["core"].items()},
