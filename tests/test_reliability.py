@@ -14,8 +14,10 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import h5py
+import numpy as np
 import pytest
 from conftest import CASE_2D, ROOT
 
@@ -150,6 +152,21 @@ def _plant_link(name: str) -> Callable[[Path], None]:
     return plant
 
 
+def _plant_fifo(name: str) -> Callable[[Path], None]:
+    def plant(tmp: Path) -> None:
+        os.mkfifo(tmp / name)
+
+    return plant
+
+
+def _plant_sparse(name: str, size: int) -> Callable[[Path], None]:
+    def plant(tmp: Path) -> None:
+        with open(tmp / name, "wb") as fh:
+            fh.truncate(size)
+
+    return plant
+
+
 CATALOGUE = {
     # The run directory (issue 22 items 1, 3, 11)
     "out-empty": Bad(("run", "{case}", "--out", ""), ("--out", "empty path")),
@@ -175,6 +192,41 @@ CATALOGUE = {
         ("{tmp}/fresh/checkpoint.h5.tmp", "symbolic link"),
         _plant_link("checkpoint.h5.tmp"),
     ),
+    # Probe radii (issue 22 item 4): at most 10 particles.spacing, in `run` and `info`
+    "probe-radius-1e4": Bad(
+        ("run", "{case}", "--out", "{tmp}/r", "--set", "probes[0].radius=1e4"),
+        ("probes[0].radius = 10000.0 (from override)", "at most 10 particles.spacing = 0.1 m"),
+    ),
+    "info-probe-radius-10": Bad(
+        ("info", "{case}", "--set", "probes[0].radius=10.0"),
+        ("probes[0].radius = 10.0 (from override)", "at most 10 particles.spacing"),
+    ),
+    # Devices, FIFOs and oversized files (issue 22 item 8)
+    "case-dev-zero": Bad(("run", "/dev/zero", "--out", "{tmp}/r"), ("/dev/zero: a device",)),
+    "case-fifo": Bad(
+        ("run", "{tmp}/fifo.toml", "--out", "{tmp}/r"),
+        ("{tmp}/fifo.toml: a FIFO",),
+        _plant_fifo("fifo.toml"),
+    ),
+    "case-17-mib": Bad(
+        ("info", "{tmp}/big.toml"),
+        ("{tmp}/big.toml: larger than 16 MiB",),
+        _plant_sparse("big.toml", 17 * 2**20),
+    ),
+    "table-dev-zero": Bad(
+        ("run", "{case}", "--out", "{tmp}/r", "--set", 'motion.table="/dev/zero"'),
+        ("motion.table", "/dev/zero: a device"),
+    ),
+    "table-fifo": Bad(
+        ("info", "{case}", "--set", 'motion.table="{tmp}/m.csv"'),
+        ("motion.table", "{tmp}/m.csv: a FIFO"),
+        _plant_fifo("m.csv"),
+    ),
+    "table-65-mib": Bad(
+        ("info", "{case}", "--set", 'motion.table="{tmp}/m.csv"'),
+        ("motion.table", "{tmp}/m.csv: larger than 64 MiB"),
+        _plant_sparse("m.csv", 65 * 2**20),
+    ),
 }
 
 
@@ -193,6 +245,79 @@ def test_catalogue_one_line_exit_2_earlier_run_intact(name, earlier, tmp_path):
         assert sorted(p.name for p in (tmp_path / "fresh").iterdir() if p.name[0] != ".") == [
             next(p.name for p in (tmp_path / "fresh").iterdir() if p.is_symlink())
         ], "nothing but the planted link"
+
+
+def _edit_core(key: str, change: Callable[[Any], Any]) -> Callable[[h5py.File], None]:
+    def edit(f: h5py.File) -> None:
+        value = change(f["core"][key][()])
+        del f["core"][key]
+        if value is not None:
+            f["core"][key] = value
+
+    return edit
+
+
+def _set_attr(group: str, key: str, value: Any) -> Callable[[h5py.File], None]:
+    def edit(f: h5py.File) -> None:
+        if value is None:
+            del f[group].attrs[key]
+        else:
+            f[group].attrs[key] = value
+
+    return edit
+
+
+def _nan_first(a: Any) -> Any:
+    a[0] = np.nan
+    return a
+
+
+def _replace_case(f: h5py.File) -> None:
+    del f["case"]
+    f["case"] = "{not json"
+
+
+RESTART_EDITS: dict[str, tuple[Callable[[h5py.File], None], tuple[str, ...]]] = {
+    # Hand-edited checkpoints (issue 22 item 10): what `--restart` reads, edited
+    "no-positions": (_edit_core("positions", lambda a: None), ('missing key "positions"',)),
+    "positions-float32": (
+        _edit_core("positions", lambda a: a.astype(np.float32)),
+        ("positions must be a 2-d float64 array",),
+    ),
+    "positions-short": (_edit_core("positions", lambda a: a[:-3]), ("positions has", "particles")),
+    "pressure-nan": (_edit_core("pressure", _nan_first), ("non-finite value",)),
+    "core-format-99": (_edit_core("format", lambda a: np.int64(99)), ("format 99",)),
+    "step-text": (_set_attr("/", "step", "abc"), ("attribute step = 'abc'", "integer >= 0")),
+    "time-nan": (_set_attr("/", "time", np.nan), ("attribute time = nan",)),
+    "no-csv-bytes": (_set_attr("results", "csv_bytes", None), ("no attribute 'csv_bytes'",)),
+    "rows-negative": (_set_attr("results", "probe_rows", -1), ("probe_rows = -1",)),
+    "case-not-json": (_replace_case, ("/case is not the case as JSON text",)),
+}
+
+
+def _older_results(run: Path) -> None:
+    with h5py.File(run / "results.h5", "r+") as f:
+        f["probes/P1/time"].resize((10,))
+
+
+@pytest.mark.parametrize("name", [*RESTART_EDITS, "results-older-copy"])
+def test_restart_from_an_edited_run_is_one_line_and_touches_nothing(name, earlier, tmp_path):
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(earlier.out, run)
+    if name == "results-older-copy":  # results.h5 restored from an older copy
+        _older_results(run)
+        needles: tuple[str, ...] = ("/probes/P1/time of results.h5 has 10 rows", "older copy")
+    else:
+        edit, needles = RESTART_EDITS[name]
+        with h5py.File(run / "checkpoint.h5", "r+") as f:
+            edit(f)
+    before = digest(run)
+    line = one_error_line(rsmps("run", str(earlier.case), "--restart", str(run), "--end", "0.04"))
+    for needle in needles:
+        assert needle in line, line
+    assert digest(run) == before
 
 
 def test_a_case_stem_of_dots_runs_under_runs(tmp_path):
@@ -316,3 +441,25 @@ def test_a_failed_write_is_one_line_without_a_crash(tmp_path):
     rows = (out / "probes.csv").read_text(encoding="utf-8").splitlines()
     assert rows[0].startswith("time [s],P1 [Pa]") and all(len(x.split(",")) == 2 for x in rows)
     assert not (out / "checkpoint.h5.tmp").exists()
+
+
+def test_the_memory_guard_honours_the_address_space_limit(earlier):
+    import resource
+
+    from rsmps.case_schema import MAX_MEMORY_BYTES, memory_limit
+
+    assert memory_limit(8 << 30, None, None) == (8 << 30, "this machine's memory")
+    assert memory_limit(8 << 30, 3 << 30, 5 << 30)[0] == 3 << 30
+    assert memory_limit(8 << 30, None, 5 << 30) == (5 << 30, "the cgroup's memory limit")
+
+    if MAX_MEMORY_BYTES < 8 << 30:
+        pytest.skip("the machine or cgroup allows less than 8 GiB: the case below fails anyway")
+
+    def two_gib() -> None:
+        resource.setrlimit(resource.RLIMIT_AS, (2 << 30, 2 << 30))
+
+    # 4 million fluid particles, about 4 GiB: within the machine's memory, not within 2 GiB
+    r = rsmps("info", str(earlier.case), "--spacing", "0.0001", preexec=two_gib)
+    line = one_error_line(r)
+    assert "particles.spacing = 0.0001 (from override): gives" in line, line
+    assert "the room under this process's ulimit -v" in line, line

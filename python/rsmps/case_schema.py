@@ -171,10 +171,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
             "",
             ABSENT,
             "CSV file of the motion: a header row, then columns t (s), x, y, z (m), roll, pitch, "
-            "yaw (deg), any of them but t; 2D reads t, x, z, pitch only. Path relative to the "
-            "case file; a leading ${RSMPS_DATA} is the reference-data folder (environment "
-            "variable RSMPS_DATA, default <repo>/../shared/data). Strictly increasing t covering "
-            "[0, time.end]; interpolated by a natural cubic spline; added to the harmonics",
+            "yaw (deg), any of them but t; 2D reads t, x, z, pitch only; a regular file of at most "
+            "64 MiB. Path relative to the case file; a leading ${RSMPS_DATA} is the reference-data "
+            "folder (environment variable RSMPS_DATA, default <repo>/../shared/data in a checkout; "
+            "an installed wheel has no default). Strictly increasing t covering [0, time.end]; "
+            "interpolated by a natural cubic spline; added to the harmonics",
         ),
         "table_columns": Key(
             "columns",
@@ -232,8 +233,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
             "float",
             "m",
             DERIVED,
-            "pressure, elevation: sensing radius; default: 2.1 particles.spacing (pressure), "
-            "1.2 particles.spacing (elevation)",
+            "pressure, elevation: sensing radius; at most 10 particles.spacing (five kernel radii "
+            "of 2.1 l0: the probe's set-up sums a lattice over its radius); default: 2.1 "
+            "particles.spacing (pressure), 1.2 particles.spacing (elevation)",
             POSITIVE,
         ),
         "diameter": Key(
@@ -303,8 +305,19 @@ TABLE_COLUMNS = ("t", "x", "y", "z", "roll", "pitch", "yaw")
 TABLE_COLUMNS_2D = ("t", "x", "z", "pitch")
 DATA_ENV = "RSMPS_DATA"
 """Environment variable of the reference-data folder, expanded in `motion.table` paths."""
-DEFAULT_DATA_DIR = Path(__file__).resolve().parents[2].parent / "shared" / "data"
-"""Where ${RSMPS_DATA} points when the variable is unset: <repo>/../shared/data."""
+
+
+def default_data_dir(package: Path | None = None) -> Path | None:
+    """Where ${RSMPS_DATA} points when the variable is unset: ../shared/data beside the
+    checkout whose python/rsmps is `package` (this package by default; an editable install), or
+    None for a package installed from a wheel, which has no checkout around it."""
+    package = package or Path(__file__).resolve().parent
+    repo = package.parents[1]
+    if package.parent.name == "python" and (repo / "pyproject.toml").is_file():
+        return repo.parent / "shared" / "data"
+    return None
+
+
 WALLS = {"x-": (0, -1), "x+": (0, 1), "y-": (1, -1), "y+": (1, 1), "z-": (2, -1), "z+": (2, 1)}
 """Force-probe wall name -> (3D axis, side)."""
 PROBE_KEYS = {
@@ -316,6 +329,10 @@ PROBE_UNITS = {"pressure": "Pa", "elevation": "m"}
 """Unit of a probe's value by kind; force: N (3D), N/m (2D), see `probe_units`."""
 ELEVATION_RADIUS = 1.2
 """Default sensing radius of a wave gauge, in particles.spacing."""
+PROBE_RADIUS_MAX = 10.0
+"""The largest sensing radius of a probe, in particles.spacing: a few kernel radii (2.1 l0 by
+default). A probe's set-up sums over a lattice of its radius, so its cost grows as its
+(radius / spacing)^dimension."""
 
 PROBE_WALL_TOLERANCE = 0.5
 """A probe must lie within this many particles.spacing of a wall plane (and of its extent)."""
@@ -332,9 +349,63 @@ def _machine_memory() -> int:
         return 20 * 1024**3
 
 
-MAX_MEMORY_BYTES = _machine_memory()
+def _address_space_room() -> int | None:
+    """Bytes this process may still map under its address-space limit (`ulimit -v`,
+    RLIMIT_AS), None without one."""
+    try:
+        import resource
+
+        soft = resource.getrlimit(resource.RLIMIT_AS)[0]
+        if soft == resource.RLIM_INFINITY:
+            return None
+        mapped = int(Path("/proc/self/statm").read_text().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+    except (ImportError, OSError, ValueError, IndexError):
+        return None
+    return max(soft - mapped, 0)
+
+
+def _cgroup_memory() -> int | None:
+    """The memory limit of this process's cgroup, bytes (v2 memory.max, v1
+    memory.limit_in_bytes; the cgroup /proc/self/cgroup names, else the mount's root), None
+    without one."""
+    root = Path("/sys/fs/cgroup")
+    candidates = []
+    try:
+        for line in Path("/proc/self/cgroup").read_text().splitlines():
+            _, controllers, where = line.split(":", 2)
+            if controllers == "":
+                candidates.append(root / where.lstrip("/") / "memory.max")
+            elif "memory" in controllers.split(","):
+                candidates.append(root / "memory" / where.lstrip("/") / "memory.limit_in_bytes")
+    except (OSError, ValueError):
+        pass
+    candidates += [root / "memory.max", root / "memory" / "memory.limit_in_bytes"]
+    for path in candidates:
+        try:
+            text = path.read_text().strip()
+        except OSError:
+            continue
+        # "max", or v1's "no limit" (a page-rounded 2^63 - 1)
+        return int(text) if text.isdigit() and int(text) < 2**62 else None
+    return None
+
+
+def memory_limit(physical: int, address_space: int | None, cgroup: int | None) -> tuple[int, str]:
+    """The memory a case may take, bytes, and what sets it: the least of the machine's physical
+    memory, the room under the address-space limit and the cgroup's limit."""
+    limits = [(physical, "this machine's memory")]
+    if address_space is not None:
+        limits.append((address_space, "the room under this process's ulimit -v"))
+    if cgroup is not None:
+        limits.append((cgroup, "the cgroup's memory limit"))
+    return min(limits)
+
+
+MAX_MEMORY_BYTES, MEMORY_LIMITED_BY = memory_limit(
+    _machine_memory(), _address_space_room(), _cgroup_memory()
+)
 """A case needing more than this (particles x BYTES_PER_PARTICLE) is rejected before any array
-is built: the machine's physical memory."""
+is built, naming what sets the limit (`memory_limit`)."""
 MAX_STEPS = 10**9
 """More time steps than this (time.end / time.step) is an error, not a run."""
 

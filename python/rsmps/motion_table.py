@@ -7,6 +7,7 @@ Errors name the file, the row, the column and the value.
 from __future__ import annotations
 
 import csv
+import io
 import math
 import os
 from pathlib import Path
@@ -17,16 +18,16 @@ import numpy as np
 from rsmps.case_model import Motion, MotionTable, Time
 from rsmps.case_schema import (
     DATA_ENV,
-    DEFAULT_DATA_DIR,
     DOFS,
     DOFS_2D,
     SCHEMA,
     TABLE_COLUMNS,
     TABLE_COLUMNS_2D,
+    default_data_dir,
     toml_key,
     toml_value,
 )
-from rsmps.case_validation import Validator
+from rsmps.case_validation import MOTION_TABLE_MAX_BYTES, Validator, read_input_file
 from rsmps.errors import CaseError
 
 
@@ -65,8 +66,15 @@ def table_path(v: Validator, value: str) -> Path:
     """The file `motion.table` names: relative to the case file, ${RSMPS_DATA} expanded."""
     prefix = "${" + DATA_ENV + "}"
     if value.startswith(prefix):
-        root = os.environ.get(DATA_ENV) or str(DEFAULT_DATA_DIR)
-        value = root + value[len(prefix) :]
+        root = os.environ.get(DATA_ENV) or default_data_dir()
+        if root is None:
+            raise v.fail(
+                "motion.table",
+                value,
+                f"{DATA_ENV} is not set and this rsmps is installed outside a checkout (no "
+                f"../shared/data beside it): set {DATA_ENV} to the reference-data folder",
+            )
+        value = str(root) + value[len(prefix) :]
     elif "${" in value:
         raise v.fail("motion.table", value, f"only a leading {prefix} is expanded in the path")
     try:
@@ -103,12 +111,14 @@ def read_motion_table(v: Validator, table: dict[str, Any], time: Time) -> Motion
         for name, x in table.get("table_scale", {}).items()
     }
     try:
-        with open(path, newline="", encoding="utf-8") as fh:
-            rows = [
-                (line, row)
-                for line, row in enumerate(csv.reader(fh), start=1)
-                if row and not row[0].lstrip().startswith("#")
-            ]
+        text = read_input_file(path, MOTION_TABLE_MAX_BYTES).decode("utf-8")
+        rows = [
+            (line, row)
+            for line, row in enumerate(csv.reader(io.StringIO(text, newline="")), start=1)
+            if row and not row[0].lstrip().startswith("#")
+        ]
+    except CaseError as e:
+        raise v.fail("motion.table", file, str(e)) from None
     except OSError as e:
         raise v.fail("motion.table", file, f"cannot read {path}: {e.strerror}") from None
     except (ValueError, csv.Error) as e:  # not UTF-8, a NUL byte, an oversized field
