@@ -148,7 +148,8 @@ pub fn laplacian_vector<const D: usize>(
 /// Pressure gradient at fluid particles, `(D/n0) Σ (p_j ± p̂_i)/r² (r_j − r_i) W(r_ij)`, with
 /// the reference pressure `p̂_i` of the chosen [`GradientModel`]; zero at wall and dummy rows.
 /// [`GradientModel::Cmps`] is the sum model of the pressure's excess over its local minimum,
-/// which `field` is then ([`excess_over_minimum`]).
+/// which `field` is then ([`excess_over_minimum`]); [`GradientModel::Corrected`] replaces
+/// `D/n0` by each particle's correction matrix (`corrected_gradient`).
 /// One pass over the neighbours: with `f_ij = (r_j − r_i) W / r²` the sum is
 /// `Σ p_j f_ij − p̂_i Σ f_ij`, so the least pressure of the minimum model is found in the same
 /// loop (equal to the two-pass form up to rounding).
@@ -181,8 +182,10 @@ pub fn gradient<const D: usize>(
     });
 }
 
-/// `C_i Σ (p_j − p_i) r_ij W / r²` with `C_i = (Σ W r_ij ⊗ r_ij / r²)⁻¹`; where that matrix is
-/// near singular (an eigenvalue below about a twentieth of the full lattice's `n0/D`) the lattice's own `C = (D/n0) I` (`scale`).
+/// `C_i Σ (p_j − p_i) r_ij W / r²` with `C_i = (Σ W r_ij ⊗ r_ij / r²)⁻¹` (the
+/// [`GradientModel::Corrected`] gradient at particle `i`); where that matrix is near singular
+/// (an eigenvalue below about a twentieth of the full lattice's `n0/D`) the lattice's own
+/// `C = (D/n0) I` (`scale`).
 fn corrected_gradient<const D: usize>(
     p: Pairs<D>,
     i: usize,
