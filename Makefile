@@ -27,12 +27,12 @@ demo: dev
 
 ## check: the edit-test loop: lints, the core's unit tests, the Python tests under a second each
 check: dev lint
-	cargo test --release -p rsmps --lib -q
+	cargo test --release -p rsmps -p rsmps-py --lib -q
 	$(PY) -m pytest -q -m "not slow and not heavy"
 
 ## test: everything CI runs: lints, Rust tests, Python tests
 test: dev lint
-	cargo test --release -p rsmps -q
+	cargo test --release -p rsmps -p rsmps-py -q
 	$(PY) -m pytest -q
 
 ## test-slow: the long validation runs

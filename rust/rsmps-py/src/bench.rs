@@ -1,7 +1,7 @@
 //! The benchmark's measurements: memory bandwidth (STREAM triad), compute rate, the vector
 //! loops in use, and the rate of the pressure matrix's product.
 
-use crate::errors::to_py;
+use crate::errors::{shielded, to_py};
 use crate::simulation::{on, thread_pool, with_sim, Inner, Simulation};
 use pyo3::prelude::*;
 
@@ -15,9 +15,11 @@ pub(crate) fn stream_triad(
     repeats: usize,
     threads: Option<i64>,
 ) -> PyResult<(f64, f64)> {
-    let mut pool = thread_pool(threads)?;
-    let r = on(py, &mut pool, || rsmps::bench::triad(elements, repeats)).map_err(to_py)?;
-    Ok((r.bytes, r.seconds))
+    shielded(|| {
+        let mut pool = thread_pool(threads)?;
+        let r = on(py, &mut pool, || rsmps::bench::triad(elements, repeats)).map_err(to_py)?;
+        Ok((r.bytes, r.seconds))
+    })
 }
 
 /// Best seconds of `repeats` runs of the compute-bound reference (`tasks` chains of `length`
@@ -31,10 +33,12 @@ pub(crate) fn compute_seconds(
     repeats: usize,
     threads: Option<i64>,
 ) -> PyResult<f64> {
-    let mut pool = thread_pool(threads)?;
-    Ok(on(py, &mut pool, || {
-        rsmps::bench::compute(tasks, length, repeats)
-    }))
+    shielded(|| {
+        let mut pool = thread_pool(threads)?;
+        Ok(on(py, &mut pool, || {
+            rsmps::bench::compute(tasks, length, repeats)
+        }))
+    })
 }
 
 /// The vector loops this CPU runs for the row products and the neighbour search: `"avx2"`
@@ -58,10 +62,12 @@ pub(crate) fn matvec_rate(
     py: Python<'_>,
     mut sim: PyRefMut<'_, Simulation>,
     repeats: usize,
-) -> (f64, f64) {
+) -> PyResult<(f64, f64)> {
     let sim = &mut *sim;
-    with_sim!(&sim.inner, s, _D => {
-        let r = on(py, &mut sim.pool, || rsmps::bench::matvec_rate(s, repeats));
-        (r.bytes, r.seconds)
+    shielded(|| {
+        Ok(with_sim!(&sim.inner, s, _D => {
+            let r = on(py, &mut sim.pool, || rsmps::bench::matvec_rate(s, repeats));
+            (r.bytes, r.seconds)
+        }))
     })
 }

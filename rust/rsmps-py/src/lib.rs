@@ -18,6 +18,7 @@ use pyo3::prelude::*;
 
 #[pymodule]
 fn _rsmps(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    errors::quiet_panics();
     m.add_class::<simulation::Simulation>()?;
     m.add_function(wrap_pyfunction!(bench::stream_triad, m)?)?;
     m.add_function(wrap_pyfunction!(bench::compute_seconds, m)?)?;

@@ -2,7 +2,7 @@
 //! with numpy arrays in and out.
 
 use crate::arrays::{array2, vector};
-use crate::errors::{case_error, to_py};
+use crate::errors::{case_error, shielded, to_py};
 use crate::motion::{kinematics_dict, motion_from};
 use crate::params::params;
 use crate::state::{log_arrays, state_from_dict, state_to_dict};
@@ -140,37 +140,39 @@ impl Simulation {
         domain_max: Vec<f64>,
         threads: Option<i64>,
     ) -> PyResult<Self> {
-        let mut pool = thread_pool(threads)?;
-        let d = positions.as_array().ncols();
-        let inner = match d {
-            2 => Inner::D2(build::<2>(
-                &mut pool,
-                &positions,
-                &velocities,
-                &kind,
-                params,
-                &domain_min,
-                &domain_max,
-            )?),
-            3 => Inner::D3(build::<3>(
-                &mut pool,
-                &positions,
-                &velocities,
-                &kind,
-                params,
-                &domain_min,
-                &domain_max,
-            )?),
-            _ => {
-                return Err(case_error(format!(
-                    "positions must have shape (N, 2) or (N, 3), got {d} columns"
-                )))
-            }
-        };
-        Ok(Simulation {
-            inner,
-            pool,
-            spare: None,
+        shielded(|| {
+            let mut pool = thread_pool(threads)?;
+            let d = positions.as_array().ncols();
+            let inner = match d {
+                2 => Inner::D2(build::<2>(
+                    &mut pool,
+                    &positions,
+                    &velocities,
+                    &kind,
+                    params,
+                    &domain_min,
+                    &domain_max,
+                )?),
+                3 => Inner::D3(build::<3>(
+                    &mut pool,
+                    &positions,
+                    &velocities,
+                    &kind,
+                    params,
+                    &domain_min,
+                    &domain_max,
+                )?),
+                _ => {
+                    return Err(case_error(format!(
+                        "positions must have shape (N, 2) or (N, 3), got {d} columns"
+                    )))
+                }
+            };
+            Ok(Simulation {
+                inner,
+                pool,
+                spare: None,
+            })
         })
     }
 
@@ -182,16 +184,18 @@ impl Simulation {
 
     /// Runs the following steps on `threads` threads (results do not depend on the count).
     fn set_threads(&mut self, threads: i64) -> PyResult<()> {
-        let threads = thread_count(threads)?;
-        if threads == self.pool.threads() {
-            return Ok(());
-        }
-        let next = match self.spare.take() {
-            Some(p) if p.threads() == threads => p,
-            _ => thread_pool(Some(threads as i64))?,
-        };
-        self.spare = Some(std::mem::replace(&mut self.pool, next));
-        Ok(())
+        shielded(|| {
+            let threads = thread_count(threads)?;
+            if threads == self.pool.threads() {
+                return Ok(());
+            }
+            let next = match self.spare.take() {
+                Some(p) if p.threads() == threads => p,
+                _ => thread_pool(Some(threads as i64))?,
+            };
+            self.spare = Some(std::mem::replace(&mut self.pool, next));
+            Ok(())
+        })
     }
 
     #[getter]
@@ -238,21 +242,27 @@ impl Simulation {
         radius: f64,
         diameter: f64,
     ) -> PyResult<usize> {
-        with_sim!(&mut self.inner, s, D => {
-            let x = vector::<D>("position", &position)?;
-            let n = vector::<D>("normal", &normal)?;
-            s.add_pressure_probe(x, n, radius, diameter).map_err(to_py)
+        shielded(|| {
+            with_sim!(&mut self.inner, s, D => {
+                let x = vector::<D>("position", &position)?;
+                let n = vector::<D>("normal", &normal)?;
+                s.add_pressure_probe(x, n, radius, diameter).map_err(to_py)
+            })
         })
     }
 
     /// Wave gauge on the vertical line through `position` (x in 2D, (x, y) in 3D), m.
     fn add_elevation_probe(&mut self, position: Vec<f64>, radius: f64) -> PyResult<usize> {
-        with_sim!(&mut self.inner, s, _D => s.add_elevation_probe(&position, radius).map_err(to_py))
+        shielded(
+            || with_sim!(&mut self.inner, s, _D => s.add_elevation_probe(&position, radius).map_err(to_py)),
+        )
     }
 
     /// Pressure force on the wall plane at the low (side = -1) or high (+1) end of `axis`.
     fn add_force_probe(&mut self, axis: usize, side: i32) -> PyResult<usize> {
-        with_sim!(&mut self.inner, s, _D => s.add_force_probe(axis, side).map_err(to_py))
+        shielded(
+            || with_sim!(&mut self.inner, s, _D => s.add_force_probe(axis, side).map_err(to_py)),
+        )
     }
 
     /// Sets the tank motion: harmonics (list of dicts: dof, amplitude, omega, phase, ramp; SI and
@@ -264,26 +274,32 @@ impl Simulation {
         table: Option<Bound<'_, PyDict>>,
         pivot: Vec<f64>,
     ) -> PyResult<()> {
-        let motion = motion_from(&harmonics, table.as_ref(), &pivot, self.dimension())?;
-        with_sim!(&mut self.inner, s, _D => s.set_motion(motion).map_err(to_py))
+        shielded(|| {
+            let motion = motion_from(&harmonics, table.as_ref(), &pivot, self.dimension())?;
+            with_sim!(&mut self.inner, s, _D => s.set_motion(motion).map_err(to_py))
+        })
     }
 
     /// The tank kinematics at `t` (s): position, velocity, acceleration of the pivot (inertial),
     /// angles (roll, pitch, yaw), omega and alpha (tank axes), rotation (tank → inertial).
     fn motion_state<'py>(&self, py: Python<'py>, t: f64) -> PyResult<Bound<'py, PyDict>> {
-        let k: Kinematics = with_sim!(&self.inner, s, _D => s.motion_state(t).map_err(to_py)?);
-        kinematics_dict(py, &k)
+        shielded(|| {
+            let k: Kinematics = with_sim!(&self.inner, s, _D => s.motion_state(t).map_err(to_py)?);
+            kinematics_dict(py, &k)
+        })
     }
 
     /// Seconds between probe samples; 0 samples every step.
     fn set_probe_interval(&mut self, interval: f64) -> PyResult<()> {
-        with_sim!(&mut self.inner, s, _D => s.set_probe_interval(interval).map_err(to_py))
+        shielded(
+            || with_sim!(&mut self.inner, s, _D => s.set_probe_interval(interval).map_err(to_py)),
+        )
     }
 
     /// Steps until the simulated time reaches `t` (s). Releases the GIL; Ctrl-C raises
     /// KeyboardInterrupt between steps.
     fn advance_to(&mut self, py: Python<'_>, t: f64) -> PyResult<()> {
-        loop {
+        shielded(|| loop {
             let done = with_sim!(&mut self.inner, s, _D => {
                 let dt = s.params().time_step;
                 if s.time() >= t - 0.5 * dt {
@@ -301,12 +317,14 @@ impl Simulation {
                 return Ok(());
             }
             py.check_signals()?;
-        }
+        })
     }
 
     /// One time step.
     fn step(&mut self, py: Python<'_>) -> PyResult<()> {
-        with_sim!(&mut self.inner, s, _D => on(py, &mut self.pool, || s.step().map(|_| ())).map_err(to_py))
+        shielded(
+            || with_sim!(&mut self.inner, s, _D => on(py, &mut self.pool, || s.step().map(|_| ())).map_err(to_py)),
+        )
     }
 
     /// `(time (K,), value (K, M) in Pa, validity (K, M))`; empties the buffer.
@@ -314,21 +332,22 @@ impl Simulation {
     fn take_probe_samples<'py>(
         &mut self,
         py: Python<'py>,
-    ) -> (
+    ) -> PyResult<(
         Bound<'py, PyArray1<f64>>,
         Bound<'py, PyArray2<f64>>,
         Bound<'py, PyArray2<f64>>,
-    ) {
-        with_sim!(&mut self.inner, s, _D => {
-            let m = s.probe_count();
-            let (t, v, q) = s.take_probe_samples();
-            let k = t.len();
-            let shape = (k, m);
-            (
-                t.into_pyarray(py),
-                Array2::from_shape_vec(shape, v).expect("samples × probes").into_pyarray(py),
-                Array2::from_shape_vec(shape, q).expect("samples × probes").into_pyarray(py),
-            )
+    )> {
+        shielded(|| {
+            Ok(with_sim!(&mut self.inner, s, _D => {
+                let m = s.probe_count();
+                let (t, v, q) = s.take_probe_samples();
+                let shape = (t.len(), m);
+                (
+                    t.into_pyarray(py),
+                    Array2::from_shape_vec(shape, v).expect("samples × probes").into_pyarray(py),
+                    Array2::from_shape_vec(shape, q).expect("samples × probes").into_pyarray(py),
+                )
+            }))
         })
     }
 
@@ -338,50 +357,60 @@ impl Simulation {
     fn take_step_log<'py>(
         &mut self,
         py: Python<'py>,
-    ) -> (
+    ) -> PyResult<(
         Bound<'py, PyArray1<i64>>,
         Bound<'py, PyArray1<i64>>,
         Bound<'py, PyArray1<f64>>,
-    ) {
-        with_sim!(&mut self.inner, s, _D => {
-            let (a, b, c) = log_arrays(&s.take_step_log());
-            (a.into_pyarray(py), b.into_pyarray(py), c.into_pyarray(py))
+    )> {
+        shielded(|| {
+            Ok(with_sim!(&mut self.inner, s, _D => {
+                let (a, b, c) = log_arrays(&s.take_step_log());
+                (a.into_pyarray(py), b.into_pyarray(py), c.into_pyarray(py))
+            }))
         })
     }
 
     /// The evolving state as a dict of numpy arrays and numbers (docs/core-api.md), for
     /// `restore` on a simulation built from the same particles, parameters, probes and motion.
     fn checkpoint<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        with_sim!(&self.inner, s, D => state_to_dict::<D>(py, s.checkpoint(), s.probe_count()))
+        shielded(
+            || with_sim!(&self.inner, s, D => state_to_dict::<D>(py, s.checkpoint(), s.probe_count())),
+        )
     }
 
     /// Replaces the evolving state by a `checkpoint()` dict; continuing gives bitwise the run
     /// the checkpoint was taken from. `CaseError` when the state does not fit this simulation.
     fn restore(&mut self, py: Python<'_>, state: &Bound<'_, PyDict>) -> PyResult<()> {
-        with_sim!(&mut self.inner, s, D => {
-            let st = state_from_dict::<D>(state)?;
-            on(py, &mut self.pool, || s.restore(st)).map_err(to_py)
+        shielded(|| {
+            with_sim!(&mut self.inner, s, D => {
+                let st = state_from_dict::<D>(state)?;
+                on(py, &mut self.pool, || s.restore(st)).map_err(to_py)
+            })
         })
     }
 
     #[getter]
-    fn positions<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        with_sim!(&self.inner, s, D => array2::<D>(py, &s.positions()))
+    fn positions<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        shielded(|| Ok(with_sim!(&self.inner, s, D => array2::<D>(py, &s.positions()))))
     }
 
     #[getter]
-    fn velocities<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        with_sim!(&self.inner, s, D => array2::<D>(py, &s.velocities()))
+    fn velocities<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        shielded(|| Ok(with_sim!(&self.inner, s, D => array2::<D>(py, &s.velocities()))))
     }
 
     #[getter]
-    fn pressures<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        with_sim!(&self.inner, s, _D => s.pressure().into_pyarray(py))
+    fn pressures<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        shielded(|| Ok(with_sim!(&self.inner, s, _D => s.pressure().into_pyarray(py))))
     }
 
     #[getter]
-    fn kind<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<u8>> {
-        with_sim!(&self.inner, s, _D => s.kind().iter().map(|k| *k as u8).collect::<Vec<_>>().into_pyarray(py))
+    fn kind<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<u8>>> {
+        shielded(|| {
+            Ok({
+                with_sim!(&self.inner, s, _D => s.kind().iter().map(|k| *k as u8).collect::<Vec<_>>().into_pyarray(py))
+            })
+        })
     }
 
     /// Fluid particles spilled over an open tank's walls so far (kind 3 from then on).
@@ -391,52 +420,56 @@ impl Simulation {
     }
 
     #[getter]
-    fn free_surface<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<bool>> {
-        with_sim!(&self.inner, s, _D => s.free_surface().into_pyarray(py))
+    fn free_surface<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<bool>>> {
+        shielded(|| Ok(with_sim!(&self.inner, s, _D => s.free_surface().into_pyarray(py))))
     }
 
     #[getter]
-    fn number_density<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
-        with_sim!(&self.inner, s, _D => s.number_density().into_pyarray(py))
+    fn number_density<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        shielded(|| Ok(with_sim!(&self.inner, s, _D => s.number_density().into_pyarray(py))))
     }
 
     /// What the last step did: PCG iterations and residual, unknowns, matrix entries,
     /// neighbour-list entries, surface and enclosed particles, Courant number, seconds per phase.
     fn last_step_stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        with_sim!(&self.inner, s, _D => {
-            let l = s.last_step();
-            let d = PyDict::new(py);
-            d.set_item("pcg_iterations", l.pcg_iterations)?;
-            d.set_item("pcg_residual", l.pcg_residual)?;
-            d.set_item("unknowns", l.unknowns)?;
-            d.set_item("matrix_entries", l.matrix_entries)?;
-            d.set_item("neighbor_pairs", l.neighbor_pairs)?;
-            d.set_item("surface_particles", l.surface_particles)?;
-            d.set_item("enclosed_particles", l.enclosed_particles)?;
-            d.set_item("courant", l.courant)?;
-            let sec = PyDict::new(py);
-            for (k, v) in l.seconds.named() {
-                sec.set_item(k, v)?;
-            }
-            d.set_item("seconds", sec)?;
-            Ok(d)
+        shielded(|| {
+            with_sim!(&self.inner, s, _D => {
+                let l = s.last_step();
+                let d = PyDict::new(py);
+                d.set_item("pcg_iterations", l.pcg_iterations)?;
+                d.set_item("pcg_residual", l.pcg_residual)?;
+                d.set_item("unknowns", l.unknowns)?;
+                d.set_item("matrix_entries", l.matrix_entries)?;
+                d.set_item("neighbor_pairs", l.neighbor_pairs)?;
+                d.set_item("surface_particles", l.surface_particles)?;
+                d.set_item("enclosed_particles", l.enclosed_particles)?;
+                d.set_item("courant", l.courant)?;
+                let sec = PyDict::new(py);
+                for (k, v) in l.seconds.named() {
+                    sec.set_item(k, v)?;
+                }
+                d.set_item("seconds", sec)?;
+                Ok(d)
+            })
         })
     }
 
     /// Totals over the run: steps, PCG iterations, seconds per phase.
     fn stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        with_sim!(&self.inner, s, _D => {
-            let st = s.stats();
-            let d = PyDict::new(py);
-            d.set_item("steps", st.steps)?;
-            d.set_item("pcg_iterations", st.pcg_iterations)?;
-            let sec = PyDict::new(py);
-            for (k, v) in st.seconds.named() {
-                sec.set_item(k, v)?;
-            }
-            d.set_item("seconds", sec)?;
-            d.set_item("threads", self.pool.threads())?;
-            Ok(d)
+        shielded(|| {
+            with_sim!(&self.inner, s, _D => {
+                let st = s.stats();
+                let d = PyDict::new(py);
+                d.set_item("steps", st.steps)?;
+                d.set_item("pcg_iterations", st.pcg_iterations)?;
+                let sec = PyDict::new(py);
+                for (k, v) in st.seconds.named() {
+                    sec.set_item(k, v)?;
+                }
+                d.set_item("seconds", sec)?;
+                d.set_item("threads", self.pool.threads())?;
+                Ok(d)
+            })
         })
     }
 }
