@@ -88,6 +88,37 @@ def test_non_finite_or_impossible_api_input_is_a_case_error(case_2d):
     assert sim.time == 0.0
 
 
+def test_a_probe_radius_past_the_cores_bound_is_a_case_error(case_2d):
+    """The API bounds a probe's radius as the case file does, by the one constant of the core
+    (`LIMITS`, which core_tables.json holds): 10 spacings is taken, a little more, NaN, inf,
+    0 and a NaN or infinite position are refused up front (radius 1e4 m took tens of minutes
+    to set up)."""
+    from rsmps.case_schema import PROBE_RADIUS_MAX
+
+    assert _rsmps.LIMITS["probe_radius_max"] == PROBE_RADIUS_MAX
+    largest = PROBE_RADIUS_MAX * case_2d.spacing
+    sim = create_simulation(case_2d, build_tank(case_2d), threads=1)
+    at, normal = [-0.2, 0.05], [1.0, 0.0]
+    first = sim.add_pressure_probe(at, normal, largest, 0.005)
+    assert sim.add_elevation_probe([0.1], largest) == first + 1
+    e = raised(sim.add_pressure_probe, at, normal, largest * (1 + 1e-12), 0.005)
+    assert type(e) is CaseError and f"at most {PROBE_RADIUS_MAX:g} spacings" in str(e), e
+    nan, inf = float("nan"), float("inf")
+    for radius in (largest * (1 + 1e-12), 1e4, nan, inf, 0.0, -1.0):
+        e = raised(sim.add_pressure_probe, at, normal, radius, 0.005)
+        assert type(e) is CaseError and "probe radius" in str(e), e
+        e = raised(sim.add_elevation_probe, [0.1], radius)
+        assert type(e) is CaseError and "wave gauge radius" in str(e), e
+    for x in (nan, inf, -inf):
+        e = raised(sim.add_pressure_probe, [x, 0.05], normal, 0.021, 0.005)
+        assert type(e) is CaseError and "position" in str(e), e
+        e = raised(sim.add_pressure_probe, at, [x, 0.0], 0.021, 0.005)
+        assert type(e) is CaseError and "normal" in str(e), e
+        e = raised(sim.add_elevation_probe, [x], 0.012)
+        assert type(e) is CaseError and "wave gauge" in str(e), e
+    assert sim.take_probe_samples()[1].shape == (0, first + 2)
+
+
 def test_impossible_sizes_are_case_errors_before_allocating(case_2d):
     """A spacing of 1e-9 m aborted the interpreter on an impossible allocation, a domain of
     +-1e12 m raised a PanicException (not an Exception), stream_triad(10**12) aborted: each is

@@ -12,6 +12,7 @@ from numpy.typing import NDArray
 __all__ = [
     "CHECKPOINT_FORMAT",
     "DOFS",
+    "LIMITS",
     "PARAMS",
     "Simulation",
     "__version__",
@@ -28,6 +29,9 @@ PARAMS: tuple[dict[str, Any], ...]
 low_inclusive, high, high_inclusive, choices, at_most, doc)."""
 DOFS: tuple[dict[str, Any], ...]
 """The motion's degrees of freedom: one dict each (name, column, rotation, in_2d, doc)."""
+LIMITS: dict[str, float]
+"""The core's bounds outside the parameter table: `probe_radius_max`, the largest radius of a
+pressure sensor or a wave gauge, in particle spacings."""
 
 @final
 class Simulation:

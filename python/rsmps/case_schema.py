@@ -89,11 +89,10 @@ class Key:
 
 
 CORE_TABLES_FILE = Path(__file__).with_name("core_tables.json")
-"""The core's parameter and degree-of-freedom tables (`rsmps._rsmps.PARAMS`, `DOFS`), written by
-`make docs` (rsmps.casedoc) and checked against the extension by a test."""
-CORE_TABLES: dict[str, list[dict[str, Any]]] = json.loads(
-    CORE_TABLES_FILE.read_text(encoding="utf-8")
-)
+"""The core's parameter and degree-of-freedom tables and its limits (`rsmps._rsmps.PARAMS`,
+`DOFS`, `LIMITS`), written by `make docs` (rsmps.casedoc) and checked against the extension by a
+test."""
+CORE_TABLES: dict[str, Any] = json.loads(CORE_TABLES_FILE.read_text(encoding="utf-8"))
 
 
 def _core_key(p: dict[str, Any]) -> Key:
@@ -329,10 +328,11 @@ PROBE_UNITS = {"pressure": "Pa", "elevation": "m"}
 """Unit of a probe's value by kind; force: N (3D), N/m (2D), see `probe_units`."""
 ELEVATION_RADIUS = 1.2
 """Default sensing radius of a wave gauge, in particles.spacing."""
-PROBE_RADIUS_MAX = 10.0
+PROBE_RADIUS_MAX: float = CORE_TABLES["limits"]["probe_radius_max"]
 """The largest sensing radius of a probe, in particles.spacing: a few kernel radii (2.1 l0 by
 default). A probe's set-up sums over a lattice of its radius, so its cost grows as its
-(radius / spacing)^dimension."""
+(radius / spacing)^dimension. The core's bound (`Simulation.add_pressure_probe`,
+`add_elevation_probe`), from `core_tables.json`."""
 
 PROBE_WALL_TOLERANCE = 0.5
 """A probe must lie within this many particles.spacing of a wall plane (and of its extent)."""

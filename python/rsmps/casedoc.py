@@ -175,10 +175,15 @@ def markdown() -> str:
 
 
 def core_tables() -> str:
-    """The text of core_tables.json: the extension's parameter and degree-of-freedom tables."""
+    """The text of core_tables.json: the extension's parameter and degree-of-freedom tables and
+    its limits."""
     from rsmps import _rsmps
 
-    tables = {"params": [dict(p) for p in _rsmps.PARAMS], "dofs": [dict(d) for d in _rsmps.DOFS]}
+    tables = {
+        "params": [dict(p) for p in _rsmps.PARAMS],
+        "dofs": [dict(d) for d in _rsmps.DOFS],
+        "limits": dict(_rsmps.LIMITS),
+    }
     return json.dumps(tables, indent=1) + "\n"
 
 

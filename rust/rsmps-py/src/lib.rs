@@ -27,6 +27,7 @@ fn _rsmps(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("CHECKPOINT_FORMAT", state::CHECKPOINT_FORMAT)?;
     m.add("PARAMS", tables::params(m.py())?)?;
     m.add("DOFS", tables::dofs(m.py())?)?;
+    m.add("LIMITS", tables::limits(m.py())?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -1,6 +1,7 @@
-//! The core's tables, exported to Python as tuples of dicts: `PARAMS`, the parameter table
-//! (`rsmps::config::table`), and `DOFS`, the motion's degrees of freedom. The case file's
-//! schema and the parameter docs are generated from them (python/rsmps/casedoc.py).
+//! The core's tables, exported to Python: `PARAMS`, the parameter table
+//! (`rsmps::config::table`), and `DOFS`, the motion's degrees of freedom, as tuples of dicts;
+//! `LIMITS`, the core's bounds outside the parameter table, as a dict. The case file's schema,
+//! its checks and the parameter docs are generated from them (python/rsmps/casedoc.py).
 
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
@@ -53,4 +54,12 @@ pub fn dofs(py: Python<'_>) -> PyResult<Bound<'_, PyTuple>> {
         })
         .collect::<PyResult<Vec<_>>>()?;
     PyTuple::new(py, rows)
+}
+
+/// The core's bounds outside the parameter table: `probe_radius_max`, the largest radius of a
+/// pressure sensor or a wave gauge, in particle spacings (`rsmps::probes::RADIUS_MAX_SPACINGS`).
+pub fn limits(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("probe_radius_max", rsmps::probes::RADIUS_MAX_SPACINGS)?;
+    Ok(d)
 }

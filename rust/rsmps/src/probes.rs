@@ -26,6 +26,24 @@ use crate::particles::Kind;
 use crate::Vector;
 use rayon::prelude::*;
 
+/// The largest sensing radius of a pressure sensor or a wave gauge, in particle spacings: a few
+/// kernel radii (2.1 l0 by default). A probe's set-up sums over a lattice of its radius, so its
+/// cost grows as (radius / spacing)^D. The case file's bound too (as `probe_radius_max` of
+/// `rsmps._rsmps.LIMITS`).
+pub const RADIUS_MAX_SPACINGS: f64 = 10.0;
+
+/// `Err` naming `what`'s `radius` (m) unless it is in (0, [`RADIUS_MAX_SPACINGS`] · `l0`].
+pub fn check_radius(what: &str, radius: f64, l0: f64) -> Result<(), String> {
+    let largest = RADIUS_MAX_SPACINGS * l0;
+    if !(radius > 0.0 && radius <= largest) {
+        return Err(format!(
+            "{what} radius {radius:?} m must be > 0 and at most {RADIUS_MAX_SPACINGS} spacings \
+             = {largest:?} m"
+        ));
+    }
+    Ok(())
+}
+
 /// One sensor.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PressureProbe<const D: usize> {
@@ -55,7 +73,7 @@ impl<const D: usize> PressureProbe<D> {
     ) -> Option<Self> {
         let len = normal.norm();
         let positive = |x: f64| x > 0.0 && x.is_finite();
-        if !(len > 0.0 && positive(radius) && positive(diameter)) {
+        if !(positive(len) && positive(radius) && positive(diameter)) {
             return None;
         }
         let normal = normal / len;

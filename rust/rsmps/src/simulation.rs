@@ -10,7 +10,7 @@ use crate::grid::CellGrid;
 use crate::lattice::Constants;
 use crate::motion::{Dof, Kinematics, Motion};
 use crate::particles::{Kind, Particles};
-use crate::probes::{ElevationProbe, ForceProbe, PressureProbe, Probe, ProbeSet};
+use crate::probes::{check_radius, ElevationProbe, ForceProbe, PressureProbe, Probe, ProbeSet};
 use crate::run_log::{RunLog, RunStats, StepRecord, StepStats};
 use crate::step;
 use crate::tank::Tank;
@@ -245,7 +245,8 @@ impl<const D: usize> Simulation<D> {
     }
 
     /// Adds a wall pressure sensor, a face of `diameter` with the validity radius `radius` (both
-    /// in m; see [`PressureProbe`]); returns its index.
+    /// in m; the radius at most [`crate::probes::RADIUS_MAX_SPACINGS`] spacings; see
+    /// [`PressureProbe`]); returns its index.
     pub fn add_pressure_probe(
         &mut self,
         position: Vector<D>,
@@ -259,10 +260,11 @@ impl<const D: usize> Simulation<D> {
                 position.as_slice()
             )));
         }
+        check_radius("probe", radius, self.params.spacing).map_err(Error::InvalidInput)?;
         let probe = PressureProbe::new(position, normal, radius, diameter, self.params.spacing)
             .ok_or_else(|| {
                 Error::InvalidInput(format!(
-                    "probe needs a non-zero normal, a radius > 0 and a diameter > 0 (normal \
+                    "probe needs a finite, non-zero normal and a finite diameter > 0 (normal \
                          {:?}, radius {radius}, diameter {diameter})",
                     normal.as_slice()
                 ))
@@ -281,8 +283,9 @@ impl<const D: usize> Simulation<D> {
     }
 
     /// Adds a wave gauge on the vertical line through `line` (x in 2D, (x, y) in 3D, m) with
-    /// weight length `radius` (m); it scans from the tank floor below the line (the lowest wall
-    /// particle within half a spacing of the line) to the top of the domain.
+    /// weight length `radius` (m, at most [`crate::probes::RADIUS_MAX_SPACINGS`] spacings); it
+    /// scans from the tank floor below the line (the lowest wall particle within half a spacing
+    /// of the line) to the top of the domain.
     pub fn add_elevation_probe(&mut self, line: &[f64], radius: f64) -> Result<usize, Error> {
         let l0 = self.params.spacing;
         if line.len() != D - 1 || line.iter().any(|v| !v.is_finite()) {
@@ -291,11 +294,7 @@ impl<const D: usize> Simulation<D> {
                 D - 1
             )));
         }
-        if !(radius.is_finite() && radius > 0.0) {
-            return Err(Error::InvalidInput(format!(
-                "wave gauge radius {radius} must be > 0"
-            )));
-        }
+        check_radius("wave gauge", radius, l0).map_err(Error::InvalidInput)?;
         // Within half a spacing, with room for rounding: a line half-way between two columns
         // has both below it.
         let half = 0.5 * l0 * (1.0 + 1e-9);
