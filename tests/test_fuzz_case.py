@@ -6,6 +6,11 @@ raises `CaseError`; `rsmps info` (in-process, `cli.main`) exits 0, or 2 with one
 `rsmps: error: ...`, and never prints a traceback. The memory limit is lowered to a few
 thousand particles so that a case that does load builds its tank in milliseconds. The kinds of
 input that need a message of their own have a test each in tests/test_case.py.
+
+The API's array inputs too: `Simulation(positions, velocities, kind, params, domain_min,
+domain_max)` with random shapes, dtypes, lengths, non-finite values, kinds and domains either
+constructs or raises a documented exception (not marked heavy: a few particles each, under a
+second in all).
 """
 
 from __future__ import annotations
@@ -263,3 +268,94 @@ def test_random_set_overrides_give_case_errors_only(
     assert "Traceback" not in out + err
     errors = [line for line in err.splitlines() if not line.startswith("rsmps: warning: ")]
     assert code == 0 or (code == 2 and len(errors) == 1 and errors[0].startswith("rsmps: error: "))
+
+
+ARRAY_DTYPES = ["float64", "float32", "int64", "uint8", "int8", "bool", "complex128", "U3", "O"]
+"""What an array argument of `Simulation(...)` may be given as: the right dtype, one numpy
+converts from or not, and ones it refuses."""
+API_FUZZ = settings(
+    max_examples=60,
+    derandomize=os.environ.get("CI") == "true",
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow],
+)
+
+
+@st.composite
+def simulation_arguments(draw: st.DrawFn) -> tuple[Any, ...]:
+    """The arguments of `Simulation(positions, velocities, kind, params, domain_min,
+    domain_max)`: a few particles in a 0.2 m box, and in most draws one argument changed in
+    some of: shape, length, dtype, NaN, inf or far-out values, kinds out of range, a bad
+    parameter, a domain empty, inverted, huge or of another dimension."""
+    import numpy as np
+
+    changed = draw(st.sampled_from(["none", "positions", "velocities", "kind", "params", "domain"]))
+
+    def odd_argument(argument: str) -> bool:
+        return argument == changed and draw(st.booleans())
+
+    dim = draw(st.sampled_from([2, 3]))
+    n = draw(st.integers(0, 6))
+    inside = st.floats(0.0, 0.2)
+    far = st.sampled_from([math.nan, math.inf, -math.inf, -1.0, 1e300, -0.0, 5e-324])
+
+    def array(name: str, columns: int | None, element: st.SearchStrategy[Any], dtype: str) -> Any:
+        def odd() -> bool:
+            return odd_argument(name)
+
+        rows = draw(st.sampled_from([n + 1, max(n - 1, 0), 0])) if odd() else n
+        shape: tuple[int, ...] = (rows,) if columns is None else (rows, columns)
+        if odd():
+            shape = draw(st.sampled_from([(rows,), (rows, dim, 1), (), (rows, 0), (rows, 4)]))
+        values = draw(
+            st.lists(
+                element | far if odd() else element,
+                min_size=math.prod(shape),
+                max_size=math.prod(shape),
+            )
+        )
+        if odd():
+            dtype = draw(st.sampled_from(ARRAY_DTYPES))
+        try:
+            return np.array(values, dtype=object).reshape(shape).astype(dtype)
+        except (TypeError, ValueError, OverflowError):
+            return values  # a plain list: what numpy cannot convert
+
+    positions = array("positions", dim, inside, "float64")
+    velocities = array("velocities", dim, st.floats(-1.0, 1.0), "float64")
+    kinds = st.integers(0, 2)
+    if odd_argument("kind"):
+        kinds |= st.sampled_from([3, 4, 255])
+    kind = array("kind", None, kinds, "uint8")
+    params: dict[str, Any] = {
+        "spacing": 0.02,
+        "time_step": 1e-3,
+        "gravity": [0.0] * (dim - 1) + [-9.81],
+    }
+    if odd_argument("params"):
+        key = draw(st.sampled_from(["spacing", "time_step", "gravity", "density", "bogus"]))
+        params[key] = draw(scalars | st.lists(inside | far, max_size=4))
+    lo, hi = [-0.05] * dim, [0.25] * dim
+    if odd_argument("domain"):
+        side = st.lists(inside | far | st.sampled_from([0.3, -1e12, 1e12]), max_size=4)
+        lo, hi = draw(st.sampled_from([lo, hi, []]) | side), draw(st.sampled_from([hi, lo]) | side)
+    return positions, velocities, kind, params, lo, hi
+
+
+@API_FUZZ
+@given(args=simulation_arguments())
+def test_random_simulation_arrays_construct_or_raise_documented_errors(args):
+    """`Simulation(...)` on random shapes, dtypes, lengths, non-finite values, kinds and
+    domains: it constructs, or raises an `RsmpsError` (`CaseError` for the input), or numpy's
+    and PyO3's own `TypeError`/`ValueError` for an argument of the wrong type; never anything
+    else (PyO3's PanicException is not an `Exception`), never a crash."""
+    from rsmps import _rsmps
+    from rsmps.errors import RsmpsError
+
+    try:
+        sim = _rsmps.Simulation(*args, threads=1)
+    except (RsmpsError, TypeError, ValueError) as e:
+        event(f"{type(e).__name__}: {' '.join(str(e).split()[:2])}")
+    else:
+        event("constructed")
+        assert sim.n_particles == len(args[0]) and sim.dimension == len(args[4])
