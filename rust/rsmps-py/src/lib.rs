@@ -18,6 +18,7 @@ use pyo3::prelude::*;
 
 #[pymodule]
 fn _rsmps(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    errors::quiet_panics();
     m.add_class::<simulation::Simulation>()?;
     m.add_function(wrap_pyfunction!(bench::stream_triad, m)?)?;
     m.add_function(wrap_pyfunction!(bench::compute_seconds, m)?)?;
@@ -26,6 +27,7 @@ fn _rsmps(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("CHECKPOINT_FORMAT", state::CHECKPOINT_FORMAT)?;
     m.add("PARAMS", tables::params(m.py())?)?;
     m.add("DOFS", tables::dofs(m.py())?)?;
+    m.add("LIMITS", tables::limits(m.py())?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }
