@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import os
+import signal
+import subprocess
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -113,3 +117,28 @@ def load_shipped(path: Path) -> Any:
     for sub in re.findall(r"\$\{RSMPS_DATA\}/([^/\"]+)", path.read_text(encoding="utf-8")):
         data_dir(sub)
     return load_case(path)
+
+
+def cli_env() -> dict[str, str]:
+    """The environment of a child `python -m rsmps`: this checkout's package on its path."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([env.get("PYTHONPATH", ""), str(ROOT / "python")])
+    return env
+
+
+def default_sigint() -> None:
+    """A child's `preexec_fn`: a shell without job control starts background commands with
+    SIGINT ignored, and Python keeps an ignored SIGINT ignored; run under such a shell (as CI
+    may be), the child would never see a test's Ctrl-C. Give it the default disposition, as a
+    terminal would."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def wait_for(cond: Callable[[], bool], proc: subprocess.Popen[str], what: str) -> None:
+    """Poll `cond()` until it holds; the child `proc` must still be running (5 minutes at
+    most)."""
+    deadline = time.monotonic() + 300
+    while not cond():
+        assert proc.poll() is None, f"the run ended before {what}: {proc.communicate()}"
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.05)

@@ -50,3 +50,30 @@ def test_python_api_example_runs_as_written(tmp_path):
         assert f["run"].attrs["status"] == "completed"
         t = f["probes/A3/time"][()]
         assert t[-1] == pytest.approx(1.0)
+
+
+def test_reliability_case_count_is_the_catalogues():
+    """The README's count of hostile cases is the number of tests pytest collects from
+    tests/test_reliability.py."""
+    said = re.search(
+        r"test_reliability\.py`: (\d+) hostile cases", (ROOT / "README.md").read_text()
+    )
+    assert said is not None, "README.md: the reliability sentence with its count"
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pytest",
+            "--collect-only",
+            "-q",
+            "-p",
+            "no:cacheprovider",
+            str(ROOT / "tests" / "test_reliability.py"),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    collected = [line for line in r.stdout.splitlines() if "::" in line]
+    assert len(collected) == int(said.group(1)), f"{len(collected)} tests collected"

@@ -10,7 +10,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,7 +18,7 @@ from typing import Any
 import h5py
 import numpy as np
 import pytest
-from conftest import CASE_2D, ROOT
+from conftest import CASE_2D, cli_env, default_sigint, wait_for
 
 pytestmark = pytest.mark.heavy
 
@@ -36,23 +35,12 @@ FAILS_AT_STEP_1 = (
 """A falling column whose first step passes the Courant limit."""
 
 
-def env() -> dict[str, str]:
-    e = dict(os.environ)
-    e["PYTHONPATH"] = os.pathsep.join([e.get("PYTHONPATH", ""), str(ROOT / "python")])
-    return e
-
-
-def _child_signals() -> None:
-    # A shell without job control starts children with SIGINT ignored; give the default back.
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-
-
 def rsmps(*args: str, cwd: Path | None = None, preexec: Callable[[], None] | None = None):
     return subprocess.run(
         [sys.executable, "-m", "rsmps", *args],
         capture_output=True,
         text=True,
-        env=env(),
+        env=cli_env(),
         cwd=cwd,
         timeout=300,
         preexec_fn=preexec,
@@ -65,18 +53,9 @@ def start(*args: str) -> subprocess.Popen[str]:
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
-        env=env(),
-        preexec_fn=_child_signals,
+        env=cli_env(),
+        preexec_fn=default_sigint,
     )
-
-
-def wait_for(cond: Callable[[], bool], proc: subprocess.Popen[str], what: str) -> None:
-    """Poll `cond()` until it holds; the child must still be running."""
-    deadline = time.monotonic() + 300
-    while not cond():
-        assert proc.poll() is None, f"the run ended before {what}: {proc.communicate()}"
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        time.sleep(0.05)
 
 
 def csv_rows(path: Path) -> int:
@@ -394,7 +373,7 @@ def test_ctrl_c_while_the_command_line_loads_is_one_line(monkeypatch, capsys):
 
 def test_importing_rsmps_loads_neither_numpy_nor_h5py():
     code = "import sys, rsmps; print(sorted({'numpy', 'h5py'} & set(sys.modules)))"
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env())
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=cli_env())
     assert r.returncode == 0 and r.stdout.strip() == "[]", r.stderr
 
 
@@ -404,7 +383,7 @@ def file_size_limit(limit: int) -> Callable[[], None]:
     import resource
 
     def pre() -> None:
-        _child_signals()
+        default_sigint()
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
 

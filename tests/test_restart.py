@@ -5,19 +5,17 @@ thread, the command-line runs all cores: the comparisons also span thread counts
 
 from __future__ import annotations
 
-import os
 import re
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import h5py
 import numpy as np
 import pytest
 import rsmps
-from conftest import CASE_2D, CASE_3D, ROOT
+from conftest import CASE_2D, CASE_3D, cli_env, default_sigint, wait_for
 from rsmps.checkpoint import read_checkpoint
 from rsmps.snapshots import FILE_NAME, read_snapshot, snapshot_times
 
@@ -39,19 +37,6 @@ MOVING_3D = (
 """A 3D tank swaying along x and y; the split (0.065 s) is off the chunk grid, past a re-sort."""
 
 
-def cli_env() -> dict[str, str]:
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([env.get("PYTHONPATH", ""), str(ROOT / "python")])
-    return env
-
-
-def _default_sigint() -> None:
-    # A shell without job control starts background commands with SIGINT ignored, and Python
-    # keeps an ignored SIGINT ignored: run under such a shell (as CI may be), the child would
-    # never see the test's Ctrl-C. Give it the default disposition, as a terminal would.
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-
-
 def rsmps_cli(*args: str) -> subprocess.Popen[str]:
     """`rsmps ARGS` in a child process, stdout and stderr piped, SIGINT at its default."""
     return subprocess.Popen(
@@ -60,7 +45,7 @@ def rsmps_cli(*args: str) -> subprocess.Popen[str]:
         stderr=subprocess.PIPE,
         text=True,
         env=cli_env(),
-        preexec_fn=_default_sigint,
+        preexec_fn=default_sigint,
     )
 
 
@@ -184,15 +169,6 @@ def long_straight(tmp_path_factory):
     (d / "case.toml").write_text(LONG_2D, encoding="utf-8")
     rsmps.run(rsmps.load_case(d / "case.toml"), d / "straight", progress=False, threads=1)
     return d / "case.toml", d / "straight"
-
-
-def wait_for(cond, proc: subprocess.Popen[str], what: str) -> None:
-    """Poll until `cond()` holds (the child must still be running)."""
-    deadline = time.monotonic() + 300
-    while not cond():
-        assert proc.poll() is None, f"the run ended before {what}: {proc.communicate()}"
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        time.sleep(0.05)
 
 
 def csv_rows(path: Path) -> int:
