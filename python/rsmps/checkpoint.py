@@ -39,6 +39,8 @@ import numpy as np
 from rsmps._version import __version__
 from rsmps.errors import CaseError, RsmpsError
 from rsmps.extension import extension
+from rsmps.output import RESULTS_POSITION
+from rsmps.snapshots import SNAPSHOTS_POSITION
 
 if TYPE_CHECKING:
     from rsmps._rsmps import Simulation
@@ -133,10 +135,6 @@ def _fsync(path: Path) -> None:
         os.close(fd)
 
 
-RESULTS_POSITION = "time probe_rows step_rows chunk_rows csv_bytes steps wall_time_s".split()
-"""The attributes of `/results`: `ResultsWriter.position()`."""
-SNAPSHOTS_POSITION = ("count", "next_due")
-"""The attributes of `/snapshots`: `SnapshotWriter.position()`."""
 _COUNTS = {"step", "format", "probe_rows", "step_rows", "chunk_rows", "csv_bytes", "steps", "count"}
 """Attributes that hold a count (a non-negative integer); the others hold a time (s)."""
 

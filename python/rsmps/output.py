@@ -113,6 +113,19 @@ _RUN_CHUNK = (("step", np.int64), ("time", np.float64), ("wall_time_s", np.float
 """Per-chunk datasets of /run/chunks."""
 
 
+RESULTS_POSITION = (
+    "time",
+    "probe_rows",
+    "step_rows",
+    "chunk_rows",
+    "csv_bytes",
+    "steps",
+    "wall_time_s",
+)
+"""The keys of `ResultsWriter.position()`, which a checkpoint stores as the attributes of
+`/results`."""
+
+
 class ResultsWriter:
     """Writes `results.h5` and `probes.csv` into `out_dir`; use it as a context manager.
 
@@ -283,15 +296,16 @@ class ResultsWriter:
         checkpoint records so that `resume` can cut back to it."""
         self.flush()
         assert self._csv_file is not None, "ResultsWriter is not open"
-        return {
-            "time": time,
-            "probe_rows": self._probe_rows,
-            "step_rows": self._step_rows,
-            "chunk_rows": self._chunk_rows,
-            "csv_bytes": os.fstat(self._csv_file.fileno()).st_size,
-            "steps": self.steps,
-            "wall_time_s": self.wall_time_s,
-        }
+        values = (
+            time,
+            self._probe_rows,
+            self._step_rows,
+            self._chunk_rows,
+            os.fstat(self._csv_file.fileno()).st_size,
+            self.steps,
+            self.wall_time_s,
+        )
+        return dict(zip(RESULTS_POSITION, values, strict=True))
 
     def append_probes(self, time: ArrayLike, value: ArrayLike, validity: ArrayLike) -> None:
         """Append K samples: `time` (K,) s, `value` and `validity` (K, M), M = number of probes."""

@@ -75,6 +75,11 @@ def _append(dataset: h5py.Dataset, rows: ArrayLike) -> int:
     return n
 
 
+SNAPSHOTS_POSITION = ("count", "next_due")
+"""The keys of `SnapshotWriter.position()`, which a checkpoint stores as the attributes of
+`/snapshots`."""
+
+
 class SnapshotWriter:
     """Appends particle snapshots to `out_dir/particles.vtkhdf`; a context manager.
 
@@ -158,7 +163,7 @@ class SnapshotWriter:
 
     def position(self) -> dict[str, float]:
         """Where the writer stands, for a checkpoint: snapshots written and the next due time."""
-        return {"count": self.count, "next_due": self._next_due}
+        return dict(zip(SNAPSHOTS_POSITION, (self.count, self._next_due), strict=True))
 
     def resume(self, position: dict[str, float]) -> None:
         """Instead of `open()`: reopen the file of an earlier run at `position` (from
