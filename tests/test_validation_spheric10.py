@@ -5,8 +5,11 @@ motion: the first four impact peaks at sensor 1 against the experiment.
   et al. 2010, as quoted in shared/data/spheric_test10_sloshing/README.md).
 - All four peaks lie inside the 100 runs' mean +- 2 std and under their maximum, within 30 ms of
   the recorded trace (issue 21's bound; an expected failure of today's scheme).
+- Each peak moves by less than 20 % when the time step halves (issue 21's bound; an expected
+  failure of today's scheme).
 
-Slow: one 8 s run at l0 = 4 mm, dt = 2e-4 s (about 6 minutes on two cores), shared by both tests.
+Slow: one 8 s run at l0 = 4 mm, dt = 2e-4 s (about 6 minutes on two cores), shared by the
+tests, and one at dt = 1e-4 s for the last (about twice as long).
 The case's scheme and the figures it gives are in docs/validation.md.
 """
 
@@ -88,6 +91,17 @@ def sensor1(tmp_path_factory: pytest.TempPathFactory):  # type: ignore[no-untype
     return t, p, exp, stats
 
 
+@pytest.fixture(scope="module")
+def sensor1_half_step(tmp_path_factory: pytest.TempPathFactory):  # type: ignore[no-untyped-def]
+    """The 2D case's sensor-1 history at half the case's time step."""
+    case = rsmps.load_case(ROOT / "cases" / "spheric_test10_2d.toml")
+    case = rsmps.load_case(
+        ROOT / "cases" / "spheric_test10_2d.toml", set={"time.step": case.time.step / 2}
+    )
+    result = rsmps.run(case, tmp_path_factory.mktemp("spheric10_half_step") / "run", progress=False)
+    return result.probe("S1")
+
+
 @pytest.mark.slow
 def test_spheric10_sensor1_first_peak(sensor1) -> None:  # type: ignore[no-untyped-def]
     t, p, exp, _ = sensor1
@@ -132,4 +146,34 @@ def test_spheric10_sensor1_four_peaks_against_100_experiments(sensor1) -> None: 
             failures.append(f"peak {k} {pr:.0f} Pa outside [{lo:.0f}, {hi:.0f}]")
         if abs(tr - s["time"]) > 0.03:
             failures.append(f"peak {k} at {tr:.3f} s, {tr - s['time']:+.3f} s off")
+    assert not failures, "; ".join(failures)
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="issue 21: the raw peaks grow as the step shrinks")
+def test_spheric10_peaks_do_not_move_when_the_step_halves(sensor1, sensor1_half_step) -> None:  # type: ignore[no-untyped-def]
+    """Each of the four impact peaks at sensor 1 moves by less than 20 % when the time step
+    halves (2e-4 -> 1e-4 s): issue 21's required figure, its bound written in the issue before
+    any run. The raw samples are judged, as in the four-peak test; the 1 ms means are printed
+    beside. Slow: the run at half the step takes about twice the case's."""
+    t, p, _, _ = sensor1
+    th, ph = sensor1_half_step
+    failures = []
+    print()
+    for k, ((_, a), (_, b), (_, am), (_, bm)) in enumerate(
+        zip(
+            windowed_peaks(t, p, 0.0),
+            windowed_peaks(th, ph, 0.0),
+            windowed_peaks(t, p, 1e-3),
+            windowed_peaks(th, ph, 1e-3),
+            strict=True,
+        ),
+        start=1,
+    ):
+        print(
+            f"peak {k}: raw {a:.0f} -> {b:.0f} Pa ({b / a - 1:+.0%}); 1 ms mean {am:.0f} -> "
+            f"{bm:.0f} Pa ({bm / am - 1:+.0%})"
+        )
+        if abs(b / a - 1) >= 0.2:
+            failures.append(f"peak {k} moves {b / a - 1:+.0%}")
     assert not failures, "; ".join(failures)
