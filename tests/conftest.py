@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -142,3 +143,15 @@ def wait_for(cond: Callable[[], bool], proc: subprocess.Popen[str], what: str) -
         assert proc.poll() is None, f"the run ended before {what}: {proc.communicate()}"
         assert time.monotonic() < deadline, f"timed out waiting for {what}"
         time.sleep(0.05)
+
+
+def rsmps_cli(*args: str) -> subprocess.Popen[str]:
+    """`rsmps ARGS` in a child process, stdout and stderr piped, SIGINT at its default."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "rsmps", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=cli_env(),
+        preexec_fn=default_sigint,
+    )

@@ -18,7 +18,7 @@ from typing import Any
 import h5py
 import numpy as np
 import pytest
-from conftest import CASE_2D, cli_env, default_sigint, wait_for
+from conftest import CASE_2D, cli_env, default_sigint, rsmps_cli, wait_for
 
 pytestmark = pytest.mark.heavy
 
@@ -44,17 +44,6 @@ def rsmps(*args: str, cwd: Path | None = None, preexec: Callable[[], None] | Non
         cwd=cwd,
         timeout=300,
         preexec_fn=preexec,
-    )
-
-
-def start(*args: str) -> subprocess.Popen[str]:
-    return subprocess.Popen(
-        [sys.executable, "-m", "rsmps", *args],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=cli_env(),
-        preexec_fn=default_sigint,
     )
 
 
@@ -334,7 +323,7 @@ def test_a_second_run_is_refused_and_a_stop_signal_checkpoints(signum, tmp_path)
     case = tmp_path / "long.toml"
     case.write_text(LONG, encoding="utf-8")
     out = tmp_path / "run"
-    first = start("run", str(case), "--out", str(out))
+    first = rsmps_cli("run", str(case), "--out", str(out))
     wait_for(lambda: (out / "checkpoint.h5").exists(), first, "the first checkpoint")
     before = csv_rows(out / "probes.csv")
     line = one_error_line(rsmps("run", str(case), "--out", str(out), "--overwrite"))

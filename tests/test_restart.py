@@ -15,7 +15,7 @@ import h5py
 import numpy as np
 import pytest
 import rsmps
-from conftest import CASE_2D, CASE_3D, cli_env, default_sigint, wait_for
+from conftest import CASE_2D, CASE_3D, cli_env, rsmps_cli, wait_for
 from rsmps.checkpoint import read_checkpoint
 from rsmps.snapshots import FILE_NAME, read_snapshot, snapshot_times
 
@@ -35,18 +35,6 @@ MOVING_3D = (
     + OUTPUT.replace("0.05", "0.03")
 )
 """A 3D tank swaying along x and y; the split (0.065 s) is off the chunk grid, past a re-sort."""
-
-
-def rsmps_cli(*args: str) -> subprocess.Popen[str]:
-    """`rsmps ARGS` in a child process, stdout and stderr piped, SIGINT at its default."""
-    return subprocess.Popen(
-        [sys.executable, "-m", "rsmps", *args],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=cli_env(),
-        preexec_fn=default_sigint,
-    )
 
 
 def assert_same_run(a: Path, b: Path) -> None:
