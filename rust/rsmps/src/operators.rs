@@ -537,18 +537,30 @@ pub(crate) mod tests {
         density_rate_is_the_derivative::<3>();
     }
 
+    /// The points of the full lattice `[-m, m]^D` (spacing `l0`) that `keep` passes, each moved by
+    /// up to `amplitude` along every axis (uniform draws of `u`).
+    fn jittered<const D: usize>(
+        m: i64,
+        l0: f64,
+        amplitude: f64,
+        u: &mut impl FnMut() -> f64,
+        keep: impl Fn(&Vector<D>) -> bool,
+    ) -> Vec<Vector<D>> {
+        let (pos, _) = lattice::<D>(m, l0, 2.1 * l0);
+        pos.iter()
+            .filter(|x| keep(x))
+            .map(|x| x + Vector::<D>::from_fn(|_, _| amplitude * (2.0 * u() - 1.0)))
+            .collect()
+    }
+
     /// The pair-symmetric gradients (sum, CMPS) exchange equal and opposite forces pair by
     /// pair: in a jittered cloud with random pressures the gradients sum to zero to rounding;
     /// the difference and minimum models do not.
     fn momentum_of_the_gradients<const D: usize>() {
         let l0 = 0.01;
         let re = 2.1 * l0;
-        let (pos, _) = lattice::<D>(4, l0, re);
         let mut u = crate::test_rng::uniform(11);
-        let pos: Vec<Vector<D>> = pos
-            .iter()
-            .map(|x| x + Vector::<D>::from_fn(|_, _| 0.3 * l0 * (2.0 * u() - 1.0)))
-            .collect();
+        let pos = jittered::<D>(4, l0, 0.3 * l0, &mut u, |_| true);
         let pressure: Vec<f64> = pos.iter().map(|_| 1000.0 * u()).collect();
         let kind = vec![Kind::Fluid; pos.len()];
         let nl = neighbors_of(&pos, re);
@@ -587,13 +599,8 @@ pub(crate) mod tests {
     fn corrected_gradient_exactness<const D: usize>() {
         let l0 = 0.01;
         let re = 2.1 * l0;
-        let (pos, _) = lattice::<D>(5, l0, re);
         let mut u = crate::test_rng::uniform(5);
-        let pos: Vec<Vector<D>> = pos
-            .iter()
-            .filter(|x| x[0] <= 0.5 * l0)
-            .map(|x| x + Vector::<D>::from_fn(|_, _| 0.25 * l0 * (2.0 * u() - 1.0)))
-            .collect();
+        let pos = jittered::<D>(5, l0, 0.25 * l0, &mut u, |x| x[0] <= 0.5 * l0);
         let g = Vector::<D>::from_fn(|d, _| 2.0e4 - 7.0e3 * d as f64);
         let phi: Vec<f64> = pos.iter().map(|x| 1.0e3 + g.dot(x)).collect();
         let kind = vec![Kind::Fluid; pos.len()];
